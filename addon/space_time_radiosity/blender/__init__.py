@@ -1,0 +1,1 @@
+"""All bpy-dependent code: scene export (``export``) and writing results back (``bake_back``)."""

@@ -1,0 +1,330 @@
+"""Blender scene → :class:`~..core.scene.ExportedScene` (plain numpy arrays).
+
+Meshes are taken from the evaluated depsgraph in object space (triangles and quads kept,
+n-gons replaced by their loop triangles), their motion as ``world_from_object`` per frame
+(row-major 4×4), materials per face, and lights per frame in the solver's units
+(``core.units``).  Bulk data goes through ``foreach_get`` into numpy buffers; the only Python
+loops are over objects, lights and frames.  The current frame is restored afterwards.
+
+Nothing here writes to Blender data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import bpy
+import numpy as np
+
+from ..core import units
+from ..core.mesh import build_face_layout
+from ..core.scene import ExportedLight, ExportedMesh, ExportedScene, ExportError
+from ..core.settings import BakeSettings
+from . import bake_back
+
+__all__ = ["export_scene", "material_radiometry", "participating_objects"]
+
+#: Reflectance given to faces without a material (Blender's default grey).
+DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
+#: Upper bound on reflectance: the solver needs ρ < 1 to converge.
+MAX_REFLECTANCE = 0.999
+#: Segments of the polygon that stands in for a disk or ellipse area light.
+DISK_SEGMENTS = 32
+
+
+# ------------------------------------------------------------------------------------------------
+# Object selection
+# ------------------------------------------------------------------------------------------------
+
+
+def _is_visible(ob: bpy.types.Object, view_layer: bpy.types.ViewLayer) -> bool:
+    return bool(ob.visible_get(view_layer=view_layer)) and not ob.hide_render
+
+
+def participating_objects(
+    scene: bpy.types.Scene, view_layer: bpy.types.ViewLayer, collection_name: str | None
+) -> tuple[list[bpy.types.Object], list[bpy.types.Object]]:
+    """Mesh objects and lights that take part in the bake.
+
+    Meshes are every visible, renderable mesh object of the view layer, or only those of the
+    named collection (and its children).  Lights are every visible light of the view layer.
+    """
+    if collection_name:
+        coll = bpy.data.collections.get(collection_name)
+        if coll is None:
+            raise ExportError(f"collection '{collection_name}' does not exist")
+        candidates: Iterable[bpy.types.Object] = coll.all_objects
+    else:
+        candidates = scene.objects
+    meshes = [ob for ob in candidates if ob.type == "MESH" and _is_visible(ob, view_layer)]
+    lights = [ob for ob in scene.objects if ob.type == "LIGHT" and _is_visible(ob, view_layer)]
+    meshes.sort(key=lambda o: o.name)
+    lights.sort(key=lambda o: o.name)
+    return meshes, lights
+
+
+# ------------------------------------------------------------------------------------------------
+# Materials
+# ------------------------------------------------------------------------------------------------
+
+
+def _socket_color(socket: bpy.types.NodeSocket, fallback: Sequence[float], warnings: list[str], what: str) -> np.ndarray:
+    """Constant colour of a shader input; an RGB node is followed, anything else falls back."""
+    if socket.is_linked:
+        src = socket.links[0].from_node
+        if src.bl_idname == "ShaderNodeRGB":
+            return np.array(src.outputs[0].default_value[:3], dtype=np.float64)
+        warnings.append(f"{what}: '{socket.name}' is driven by a {src.bl_idname}; using a constant colour")
+        return np.array(fallback[:3], dtype=np.float64)
+    return np.array(socket.default_value[:3], dtype=np.float64)
+
+
+def _socket_value(socket: bpy.types.NodeSocket) -> float:
+    return 0.0 if socket.is_linked else float(socket.default_value)
+
+
+def material_radiometry(mat: bpy.types.Material | None, warnings: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Diffuse reflectance (clamped to [0, 0.999]) and emitted radiance of a material.
+
+    Principled BSDF: Base Color and Emission Color × Emission Strength; Diffuse BSDF: Color;
+    Emission: Color × Strength with zero reflectance.  Anything else uses the viewport colour.
+    """
+    warn = warnings if warnings is not None else []
+    if mat is None:
+        return np.array(DEFAULT_REFLECTANCE), np.zeros(3)
+    rho = np.array(mat.diffuse_color[:3], dtype=np.float64)
+    emit = np.zeros(3)
+    nt = mat.node_tree
+    shader = None
+    if nt is not None:
+        out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
+        if out is not None and out.inputs["Surface"].is_linked:
+            shader = out.inputs["Surface"].links[0].from_node
+    what = f"material '{mat.name}'"
+    if shader is None:
+        pass
+    elif shader.bl_idname == "ShaderNodeBsdfPrincipled":
+        rho = _socket_color(shader.inputs["Base Color"], mat.diffuse_color, warn, what)
+        emit = _socket_color(shader.inputs["Emission Color"], (0.0, 0.0, 0.0), warn, what) * _socket_value(
+            shader.inputs["Emission Strength"]
+        )
+    elif shader.bl_idname == "ShaderNodeBsdfDiffuse":
+        rho = _socket_color(shader.inputs["Color"], mat.diffuse_color, warn, what)
+    elif shader.bl_idname == "ShaderNodeEmission":
+        rho = np.zeros(3)
+        emit = _socket_color(shader.inputs["Color"], (1.0, 1.0, 1.0), warn, what) * _socket_value(shader.inputs["Strength"])
+    else:
+        warn.append(f"{what}: shader {shader.bl_idname} is not supported; using its viewport colour")
+    return np.clip(rho, 0.0, MAX_REFLECTANCE), np.maximum(emit, 0.0)
+
+
+# ------------------------------------------------------------------------------------------------
+# Meshes
+# ------------------------------------------------------------------------------------------------
+
+
+def _read(collection: bpy.types.bpy_prop_collection, attr: str, count: int, dtype: type, width: int = 1) -> np.ndarray:
+    buf = np.empty(count * width, dtype=dtype)
+    if count:
+        collection.foreach_get(attr, buf)
+    return buf if width == 1 else buf.reshape(count, width)
+
+
+def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings: list[str]) -> ExportedMesh:
+    """Object-space geometry and per-face materials of one evaluated mesh object."""
+    ob_eval = ob.evaluated_get(depsgraph)
+    me = ob_eval.to_mesh()
+    try:
+        nv, nl, np_ = len(me.vertices), len(me.loops), len(me.polygons)
+        if np_ == 0:
+            raise ExportError(f"object '{ob.name}' has no faces")
+        co = _read(me.vertices, "co", nv, np.float32, 3).astype(np.float64)
+        loop_vertices = _read(me.loops, "vertex_index", nl, np.int32)
+        loop_start = _read(me.polygons, "loop_start", np_, np.int32)
+        loop_total = _read(me.polygons, "loop_total", np_, np.int32)
+        # The display-radiosity switch rewrites material indices in the evaluated mesh; the
+        # playback modifier keeps the original ones in an attribute.
+        mat_attr = me.attributes.get(bake_back.MATERIAL_INDEX_ATTR)
+        if mat_attr is not None and mat_attr.domain == "FACE" and mat_attr.data_type == "INT":
+            material_index = _read(mat_attr.data, "value", np_, np.int32)
+        else:
+            material_index = _read(me.polygons, "material_index", np_, np.int32)
+        if (loop_total > 4).any():
+            me.calc_loop_triangles()
+            nt = len(me.loop_triangles)
+            tri_loops = _read(me.loop_triangles, "loops", nt, np.int32, 3)
+            tri_polys = _read(me.loop_triangles, "polygon_index", nt, np.int32)
+        else:
+            tri_loops = np.zeros((0, 3), np.int32)
+            tri_polys = np.zeros(0, np.int32)
+    finally:
+        ob_eval.to_mesh_clear()
+
+    layout = build_face_layout(loop_vertices, loop_start, loop_total, tri_loops, tri_polys)
+
+    # Per-slot radiometry (slots resolved on the original object: object- or data-linked).
+    slots = [s.material for s in ob.material_slots]
+    table_rho = np.empty((max(len(slots), 1), 3))
+    table_emit = np.empty((max(len(slots), 1), 3))
+    if not slots:
+        table_rho[0], table_emit[0] = material_radiometry(None)
+    for i, mat in enumerate(slots):
+        table_rho[i], table_emit[i] = material_radiometry(mat, warnings)
+    face_slot = np.clip(material_index[layout.face_polygons], 0, len(table_rho) - 1)
+    return ExportedMesh(
+        name=ob.name,
+        vertices=co,
+        face_sizes=layout.face_sizes,
+        face_indices=layout.face_indices,
+        reflectance=table_rho[face_slot],
+        emission=table_emit[face_slot],
+        world_from_object=np.zeros((0, 4, 4)),
+        layout=layout,
+    )
+
+
+# ------------------------------------------------------------------------------------------------
+# Lights
+# ------------------------------------------------------------------------------------------------
+
+
+def _light_tint(light: bpy.types.Light) -> np.ndarray:
+    temp = None
+    if getattr(light, "use_temperature", False):
+        temp = light.temperature_color[:3]
+    return units.light_tint(light.color[:3], getattr(light, "exposure", 0.0), temp)
+
+
+def _area_light_geometry(light: bpy.types.AreaLight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local-space emitter polygon of an area light, facing −Z (Blender's emission side)."""
+    sx = 0.5 * light.size
+    sy = 0.5 * (light.size_y if light.shape in {"RECTANGLE", "ELLIPSE"} else light.size)
+    if light.shape in {"SQUARE", "RECTANGLE"}:
+        verts = np.array([[-sx, -sy, 0.0], [sx, -sy, 0.0], [sx, sy, 0.0], [-sx, sy, 0.0]])
+        # Clockwise seen from +Z, so that the face normal is −Z.
+        return verts, np.array([4], np.uint32), np.array([0, 3, 2, 1], np.uint32)
+    a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
+    ring = np.stack([sx * np.cos(a), sy * np.sin(a), np.zeros_like(a)], axis=1)
+    verts = np.vstack([np.zeros((1, 3)), ring])
+    i = np.arange(DISK_SEGMENTS)
+    tris = np.stack([np.zeros_like(i), (i + 1) % DISK_SEGMENTS + 1, i + 1], axis=1)
+    return verts, np.full(DISK_SEGMENTS, 3, np.uint32), tris.ravel().astype(np.uint32)
+
+
+# ------------------------------------------------------------------------------------------------
+# The whole scene
+# ------------------------------------------------------------------------------------------------
+
+
+def export_scene(context: bpy.types.Context, settings: BakeSettings) -> ExportedScene:
+    """Export the participating objects of ``context.scene`` over the settings' frame range.
+
+    Raises :class:`ExportError` naming the object at fault.  The scene's current frame is
+    restored before returning, whatever happens.
+    """
+    settings.validate()
+    scene = context.scene
+    view_layer = context.view_layer
+    meshes_ob, lights_ob = participating_objects(scene, view_layer, settings.collection)
+    if not meshes_ob:
+        where = f"collection '{settings.collection}'" if settings.collection else "the view layer"
+        raise ExportError(f"no visible mesh object in {where}")
+    out = ExportedScene(frame_start=settings.frame_start, frame_count=settings.frame_count, fps=settings.fps)
+
+    depsgraph = context.evaluated_depsgraph_get()
+    for ob in meshes_ob:
+        try:
+            out.meshes.append(_export_mesh(ob, depsgraph, out.warnings))
+        except ExportError:
+            raise
+        except Exception as exc:  # an unexpected mesh: report it with the object's name
+            raise ExportError(f"object '{ob.name}': {exc}") from exc
+
+    # Sample transforms and light parameters per frame.
+    all_obs = list(scene.objects)
+    slot_of = {ob.name: i for i, ob in enumerate(all_obs)}
+    n = settings.frame_count
+    world = np.empty((n, len(all_obs), 4, 4), dtype=np.float64)
+    buf = np.empty(16 * len(all_obs), dtype=np.float32)
+    light_power = np.zeros((n, len(lights_ob)))
+    light_tint = np.zeros((n, len(lights_ob), 3))
+    frame0, subframe0 = scene.frame_current, scene.frame_subframe
+    try:
+        for k in range(n):
+            scene.frame_set(settings.frame_start + k)
+            scene.objects.foreach_get("matrix_world", buf)
+            world[k] = buf.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major → row-major
+            for j, lob in enumerate(lights_ob):
+                light_power[k, j] = lob.data.energy
+                light_tint[k, j] = _light_tint(lob.data)
+    finally:
+        scene.frame_set(frame0, subframe=subframe0)
+
+    for m in out.meshes:
+        m.world_from_object = np.ascontiguousarray(world[:, slot_of[m.name]])
+
+    for j, lob in enumerate(lights_ob):
+        light = lob.data
+        m = world[:, slot_of[lob.name]]
+        position = m[:, :3, 3].copy()
+        axis = -m[:, :3, 2]
+        norm = np.linalg.norm(axis, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            direction = axis / norm
+        power, tint = light_power[:, j], light_tint[:, j]
+        if light.type in {"POINT", "SPOT"}:
+            if light.shadow_soft_size > 0.0 and getattr(light, "use_soft_falloff", False):
+                out.warnings.append(f"light '{lob.name}': soft falloff is ignored (treated as a point)")
+            out.lights.append(
+                ExportedLight(
+                    name=lob.name,
+                    kind=light.type,
+                    position=position,
+                    direction=direction,
+                    color=tint,
+                    intensity=power / (4.0 * math.pi),
+                    cone_angle=float(getattr(light, "spot_size", 0.0)),
+                    blend=float(getattr(light, "spot_blend", 0.0)),
+                )
+            )
+        elif light.type == "SUN":
+            out.lights.append(
+                ExportedLight(lob.name, "SUN", position, direction, tint, np.array([units.sun_irradiance(p) for p in power]))
+            )
+        elif light.type == "AREA":
+            out.meshes.append(_area_light_emitter(lob, m, power, tint))
+        else:
+            out.warnings.append(f"light '{lob.name}' of type {light.type} is not supported and was skipped")
+    return out
+
+
+def _area_light_emitter(lob: bpy.types.Object, world: np.ndarray, power: np.ndarray, tint: np.ndarray) -> ExportedMesh:
+    """An area light as a one-sided emissive polygon with radiance P/(π·A) (notes §4.1)."""
+    light = lob.data
+    verts, sizes, idx = _area_light_geometry(light)
+    scale_x = np.linalg.norm(world[:, :3, 0], axis=1)
+    scale_y = np.linalg.norm(world[:, :3, 1], axis=1)
+    area = np.array(
+        [units.area_light_area(light.shape, light.size, light.size_y, sx, sy) for sx, sy in zip(scale_x, scale_y)]
+    )
+    radiance = np.array([units.area_light_radiance(p, a, light.normalize) for p, a in zip(power, area)])
+    rgb = tint * radiance[:, None]  # (N, 3) per frame
+    lum = rgb.sum(axis=1)
+    ref = int(np.argmax(lum))
+    emission = rgb[ref]
+    scale = None
+    if not np.allclose(lum, lum[ref]):
+        scale = lum / lum[ref] if lum[ref] > 0 else np.zeros_like(lum)
+    nf = len(sizes)
+    return ExportedMesh(
+        name=lob.name,
+        vertices=verts,
+        face_sizes=sizes,
+        face_indices=idx,
+        reflectance=np.zeros((nf, 3)),
+        emission=np.tile(emission, (nf, 1)),
+        world_from_object=np.ascontiguousarray(world),
+        emission_scale=scale,
+        is_light=True,
+    )

@@ -1,0 +1,155 @@
+"""The exported scene: plain arrays handed to the solver, and the solver scene built from them.
+
+``blender/export.py`` fills an :class:`ExportedScene` on the main thread; everything after that
+(validation, building ``sthr.Scene``, mapping the solution back to loops) needs no bpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from .mesh import FaceLayout, face_areas
+
+__all__ = [
+    "ExportError",
+    "ExportedLight",
+    "ExportedMesh",
+    "ExportedScene",
+    "build_solver_scene",
+]
+
+
+class ExportError(Exception):
+    """The Blender scene cannot be baked; the message names the object at fault."""
+
+
+@dataclass
+class ExportedMesh:
+    """One solver object: a Blender mesh object, or an area light turned into an emitter.
+
+    Attributes:
+        name: Blender object name (errors and results are keyed by it).
+        vertices: (V, 3) float64 object-space positions.
+        layout: solver faces and their loop map (``None`` for area-light emitters).
+        reflectance: (F, 3) diffuse reflectance per solver face, in [0, 0.999].
+        emission: (F, 3) emitted radiance per solver face.
+        world_from_object: (N, 4, 4) row-major transform per frame.
+        emission_scale: (N,) per-frame factor on ``emission``, or ``None``.
+        is_light: True for an area light's emitter (no bake-back).
+    """
+
+    name: str
+    vertices: np.ndarray
+    face_sizes: np.ndarray
+    face_indices: np.ndarray
+    reflectance: np.ndarray
+    emission: np.ndarray
+    world_from_object: np.ndarray
+    layout: FaceLayout | None = None
+    emission_scale: np.ndarray | None = None
+    two_sided: bool = False
+    is_light: bool = False
+
+
+@dataclass
+class ExportedLight:
+    """A point, spot or sun light, sampled per frame.
+
+    ``kind`` is ``POINT``, ``SPOT`` or ``SUN``.  ``position`` (N, 3) world space (unused for
+    suns), ``direction`` (N, 3) unit vector the light points along (Blender's local −Z),
+    ``color`` (N, 3) per-channel tint, ``intensity`` (N,) W/sr for point/spot, W/m² for sun.
+    """
+
+    name: str
+    kind: str
+    position: np.ndarray
+    direction: np.ndarray
+    color: np.ndarray
+    intensity: np.ndarray
+    cone_angle: float = 0.0
+    blend: float = 0.0
+
+
+@dataclass
+class ExportedScene:
+    """Everything the solver needs, as arrays."""
+
+    frame_start: int
+    frame_count: int
+    fps: float
+    meshes: list[ExportedMesh] = field(default_factory=list)
+    lights: list[ExportedLight] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def validate(self) -> None:
+        """Check what the add-on can check cheaply, naming the object at fault.
+
+        The solver validates everything again; this catches the common mistakes (non-finite
+        values, meshes without area, nothing to bake) with a message about the Blender object.
+        """
+        if not any(not m.is_light for m in self.meshes):
+            raise ExportError("no mesh object takes part in the bake")
+        n = self.frame_count
+        for m in self.meshes:
+            kind = "area light" if m.is_light else "object"
+            if m.world_from_object.shape != (n, 4, 4):
+                raise ExportError(f"{kind} '{m.name}': expected {n} transforms, got {m.world_from_object.shape}")
+            bad = ~np.isfinite(m.world_from_object).all(axis=(1, 2))
+            if bad.any():
+                frame = self.frame_start + int(np.flatnonzero(bad)[0])
+                raise ExportError(f"{kind} '{m.name}' has a non-finite transform at frame {frame}")
+            if not np.isfinite(m.vertices).all():
+                raise ExportError(f"{kind} '{m.name}' has non-finite vertex positions")
+            if len(m.face_sizes) == 0:
+                raise ExportError(f"{kind} '{m.name}' has no faces")
+            areas = face_areas(m.vertices, m.face_sizes, m.face_indices)
+            if not (areas > 0.0).any():
+                raise ExportError(f"{kind} '{m.name}' has zero area (all its faces are degenerate)")
+            if not (np.isfinite(m.emission).all() and (m.emission >= 0.0).all()):
+                raise ExportError(f"{kind} '{m.name}' has negative or non-finite emission")
+        for light in self.lights:
+            for arr in (light.position, light.direction, light.color, light.intensity):
+                if not np.isfinite(arr).all():
+                    raise ExportError(f"light '{light.name}' has non-finite values (transform or power)")
+
+
+def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, dict[str, int]]:
+    """Build an ``sthr.Scene`` from ``exported``.
+
+    Returns the scene and the solver object index of each baked (non-light) mesh by name.
+    ``sthr`` is passed in so that this module stays importable without the native module.
+    """
+    scene = sthr.Scene(frame_start=exported.frame_start, frame_count=exported.frame_count, fps=exported.fps)
+    indices: dict[str, int] = {}
+    for m in exported.meshes:
+        index = scene.add_object(
+            m.name,
+            np.ascontiguousarray(m.vertices, dtype=np.float64),
+            np.ascontiguousarray(m.face_sizes, dtype=np.uint32),
+            np.ascontiguousarray(m.face_indices, dtype=np.uint32),
+            np.ascontiguousarray(m.reflectance, dtype=np.float64),
+            np.ascontiguousarray(m.emission, dtype=np.float64),
+            np.ascontiguousarray(m.world_from_object, dtype=np.float64),
+            emission_scale=None if m.emission_scale is None else np.ascontiguousarray(m.emission_scale, dtype=np.float64),
+            two_sided=m.two_sided,
+        )
+        if not m.is_light:
+            indices[m.name] = int(index)
+    for light in exported.lights:
+        pos = np.ascontiguousarray(light.position, dtype=np.float64)
+        direction = np.ascontiguousarray(light.direction, dtype=np.float64)
+        color = np.ascontiguousarray(light.color, dtype=np.float64)
+        intensity = np.ascontiguousarray(light.intensity, dtype=np.float64)
+        if light.kind == "POINT":
+            scene.add_point_light(light.name, pos, color, intensity)
+        elif light.kind == "SPOT":
+            scene.add_spot_light(light.name, pos, direction, color, intensity, light.cone_angle, light.blend)
+        elif light.kind == "SUN":
+            scene.add_sun_light(light.name, direction, color, intensity)
+        else:
+            raise ExportError(f"light '{light.name}': unsupported kind {light.kind}")
+    return scene, indices

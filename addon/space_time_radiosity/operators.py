@@ -1,0 +1,284 @@
+"""Operators: Bake Space-Time Radiosity and Clear Bake.
+
+The bake runs in three stages on the main thread and one off it:
+
+1. *export* (``blender.export``): Blender data → numpy arrays, then ``sthr.Scene``;
+2. *solve*: ``sthr.solve_async`` runs the solver on its own threads (the GIL is released);
+3. *bake-back* (``blender.bake_back``): the solution → colour animation.
+
+Under ``bpy.app.background`` (``blender -b`` or the ``bpy`` module), or without a window, the
+operator waits for the job synchronously; :func:`request_cancel` (or Ctrl-C) cancels it.  In the
+UI it runs modally: a timer polls the job, the status bar shows progress, Esc cancels.  Nothing
+is written to the .blend before the solve has succeeded, so a failed or cancelled bake changes
+nothing.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import bpy
+
+from .core.scene import ExportedScene, ExportError, build_solver_scene
+from .core.settings import BakeSettings
+from .native import load_sthr
+
+__all__ = ["STHR_OT_bake", "STHR_OT_clear_bake", "classes", "last_bake", "request_cancel"]
+
+#: Timings and counts of the last successful bake (seconds): export_s, solve_s, bake_back_s, …
+last_bake: dict[str, Any] = {}
+
+_cancel_event = threading.Event()
+_POLL_INTERVAL_S = 0.02
+_MAX_WARNINGS = 5
+
+
+def request_cancel() -> None:
+    """Ask a running (or the next) synchronous bake to cancel; safe from any thread."""
+    _cancel_event.set()
+
+
+@dataclass
+class _PreparedBake:
+    """A bake between export and bake-back."""
+
+    sthr: ModuleType
+    settings: BakeSettings
+    exported: ExportedScene
+    indices: dict[str, int]
+    solver_scene: Any
+    solver_settings: Any
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def _prepare(context: bpy.types.Context) -> _PreparedBake:
+    """Export the scene and build the solver's input (raises on any problem)."""
+    from .blender import export
+    from .properties import bake_settings
+
+    t0 = time.perf_counter()
+    settings = bake_settings(context.scene)
+    try:
+        settings.validate()
+    except ValueError as exc:
+        raise ExportError(str(exc)) from exc
+    exported = export.export_scene(context, settings)
+    exported.validate()
+    sthr = load_sthr()
+    solver_scene, indices = build_solver_scene(exported, sthr)
+    solver_settings = sthr.Settings(**settings.solver_kwargs())
+    prepared = _PreparedBake(sthr, settings, exported, indices, solver_scene, solver_settings)
+    prepared.timings["export_s"] = time.perf_counter() - t0
+    return prepared
+
+
+def _bake_back(prepared: _PreparedBake, solution: Any, display: bool) -> dict[str, Any]:
+    """Write the solution into Blender and return the bake summary."""
+    from .blender import bake_back
+
+    t0 = time.perf_counter()
+    radiance = {name: solution.corner_radiance(i) for name, i in prepared.indices.items()}
+    stats = bake_back.apply_solution(prepared.exported, radiance, display=display)
+    prepared.timings["bake_back_s"] = time.perf_counter() - t0
+    summary: dict[str, Any] = dict(prepared.timings)
+    summary.update(objects=stats.objects, corners=stats.corners, frames=stats.frames, holder_bytes=stats.holder_bytes)
+    try:
+        summary["solver_stats"] = dict(solution.stats)
+    except Exception:  # statistics are informative only
+        summary["solver_stats"] = {}
+    return summary
+
+
+def _summary_text(summary: dict[str, Any]) -> str:
+    return (
+        f"Baked {summary['objects']} objects, {summary['corners']} corners × {summary['frames']} frames "
+        f"(export {summary['export_s']:.2f} s, solve {summary['solve_s']:.2f} s, "
+        f"bake-back {summary['bake_back_s']:.2f} s)"
+    )
+
+
+def _error_types(sthr: ModuleType | None) -> tuple[type[BaseException], ...]:
+    types: list[type[BaseException]] = [ExportError, ImportError, ValueError]
+    if sthr is not None and hasattr(sthr, "Error"):
+        types.append(sthr.Error)
+    return tuple(types)
+
+
+class STHR_OT_bake(bpy.types.Operator):
+    """Solve space-time radiosity over the frame range and bake it to per-corner colour animation"""
+
+    bl_idname = "sthr.bake"
+    bl_label = "Bake Space-Time Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+
+    _running = False  # one modal bake at a time
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.scene is not None and not STHR_OT_bake._running
+
+    # -- shared ------------------------------------------------------------------------------
+
+    def _start(self, context: bpy.types.Context) -> bool:
+        """Export and start the job; report and return False on failure."""
+        self._prepared: _PreparedBake | None = None
+        sthr = None
+        try:
+            try:
+                sthr = load_sthr()
+            except ImportError:
+                sthr = None  # reported by _prepare after the scene checks
+            self._prepared = _prepare(context)
+            for msg in self._prepared.exported.warnings[:_MAX_WARNINGS]:
+                self.report({"WARNING"}, msg)
+            self._t_solve = time.perf_counter()
+            self._job = self._prepared.sthr.solve_async(self._prepared.solver_scene, self._prepared.solver_settings)
+        except _error_types(sthr) as exc:
+            self.report({"ERROR"}, f"Space-Time Radiosity: {exc}")
+            return False
+        return True
+
+    def _finish(self, context: bpy.types.Context, cancelled: bool) -> set[str]:
+        """Collect the job's result and bake it back (main thread)."""
+        prepared = self._prepared
+        assert prepared is not None
+        sthr = prepared.sthr
+        if cancelled:
+            if not self._job.done:
+                self._job.cancel()
+            self.report({"WARNING"}, "Space-Time Radiosity bake cancelled; nothing was changed")
+            return {"CANCELLED"}
+        try:
+            solution = self._job.result()
+        except sthr.CancelledError:
+            self.report({"WARNING"}, "Space-Time Radiosity bake cancelled; nothing was changed")
+            return {"CANCELLED"}
+        except _error_types(sthr) as exc:
+            self.report({"ERROR"}, f"Space-Time Radiosity: {exc}")
+            return {"CANCELLED"}
+        prepared.timings["solve_s"] = time.perf_counter() - self._t_solve
+        try:
+            summary = _bake_back(prepared, solution, context.scene.sthr.display_radiosity)
+        except Exception as exc:  # bake-back cleans up after itself; report and stop
+            self.report({"ERROR"}, f"Space-Time Radiosity: writing the result failed: {exc}")
+            return {"CANCELLED"}
+        last_bake.clear()
+        last_bake.update(summary)
+        self.report({"INFO"}, _summary_text(summary))
+        return {"FINISHED"}
+
+    # -- synchronous (background) ----------------------------------------------------------
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            if not self._start(context):
+                return {"CANCELLED"}
+            cancelled = False
+            try:
+                while not self._job.done:
+                    if _cancel_event.is_set():
+                        self._job.cancel()
+                        cancelled = True
+                    time.sleep(_POLL_INTERVAL_S)
+            except KeyboardInterrupt:
+                self._job.cancel()
+                while not self._job.done:
+                    time.sleep(_POLL_INTERVAL_S)
+                cancelled = True
+            cancelled = cancelled or _cancel_event.is_set()
+            return self._finish(context, cancelled)
+        finally:
+            _cancel_event.clear()
+
+    # -- modal (UI) --------------------------------------------------------------------------
+
+    def invoke(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        if not self._start(context):
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._cancelled = False
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.progress_begin(0, 100)
+        wm.modal_handler_add(self)
+        STHR_OT_bake._running = True
+        self._status(context, "starting")
+        return {"RUNNING_MODAL"}
+
+    def _status(self, context: bpy.types.Context, text: str | None) -> None:
+        if context.workspace is not None:
+            context.workspace.status_text_set(text and f"Space-Time Radiosity: {text} — Esc to cancel")
+        if context.area is not None:
+            context.area.header_text_set(text and f"Baking Space-Time Radiosity: {text}")
+        for area in context.screen.areas if context.screen else ():
+            if area.type == "PROPERTIES":
+                area.tag_redraw()
+
+    def _end_modal(self, context: bpy.types.Context) -> None:
+        wm = context.window_manager
+        wm.event_timer_remove(self._timer)
+        wm.progress_end()
+        self._status(context, None)
+        STHR_OT_bake._running = False
+
+    def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        if event.type == "ESC" and event.value == "PRESS" and not self._cancelled:
+            self._cancelled = True
+            self._job.cancel()
+            self._status(context, "cancelling")
+            return {"RUNNING_MODAL"}
+        if event.type == "TIMER":
+            if self._job.done:
+                self._end_modal(context)
+                return self._finish(context, self._cancelled)
+            progress = float(self._job.progress)
+            context.window_manager.progress_update(int(100 * progress))
+            message = str(getattr(self._job, "message", "") or "solving")
+            self._status(context, f"{message} {100 * progress:.0f}%")
+        return {"PASS_THROUGH"}
+
+    def cancel(self, context: bpy.types.Context) -> None:
+        # Blender is closing the operator (e.g. the file is being closed): stop the job.
+        if getattr(self, "_job", None) is not None and not self._job.done:
+            self._job.cancel()
+        self._end_modal(context)
+
+
+class STHR_OT_clear_bake(bpy.types.Operator):
+    """Remove the baked radiosity and everything the bake added"""
+
+    bl_idname = "sthr.clear_bake"
+    bl_label = "Clear Bake"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        from .blender import bake_back
+
+        return not STHR_OT_bake._running and bake_back.has_bake()
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        from .blender import bake_back
+
+        count = bake_back.clear_bake()
+        last_bake.clear()
+        self.report({"INFO"}, f"Cleared the radiosity bake of {count} objects")
+        return {"FINISHED"}
+
+
+classes = (STHR_OT_bake, STHR_OT_clear_bake)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister() -> None:
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,121 @@
+"""Bake settings stored on the scene (``scene.sthr``)."""
+
+from __future__ import annotations
+
+import math
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+
+from .core.settings import BASIS_ORDERS, BakeSettings, order_for, threshold_for
+
+__all__ = ["STHR_PG_settings", "classes", "register", "unregister", "bake_settings"]
+
+
+def _update_display(self: "STHR_PG_settings", context: bpy.types.Context) -> None:
+    from .blender import bake_back
+
+    bake_back.set_display(self.display_radiosity)
+
+
+class STHR_PG_settings(bpy.types.PropertyGroup):
+    """Settings of the Space-Time Radiosity bake."""
+
+    use_scene_frame_range: BoolProperty(  # type: ignore[valid-type]
+        name="Scene Frame Range",
+        description="Bake the scene's frame range",
+        default=True,
+    )
+    frame_start: IntProperty(name="Start", description="First frame to bake", default=1)  # type: ignore[valid-type]
+    frame_end: IntProperty(name="End", description="Last frame to bake", default=250)  # type: ignore[valid-type]
+    time_basis: EnumProperty(  # type: ignore[valid-type]
+        name="Time Basis",
+        description="Order of the wavelet basis in time",
+        items=[(ident, label, desc) for ident, label, desc, _order in BASIS_ORDERS],
+        default="M2",
+    )
+    quality: EnumProperty(  # type: ignore[valid-type]
+        name="Quality",
+        description="Refinement threshold preset",
+        items=[
+            ("PREVIEW", "Preview", "Coarse and fast (threshold 0.2)"),
+            ("DEFAULT", "Default", "Balanced (threshold 0.05)"),
+            ("PRODUCTION", "Production", "Fine (threshold 0.01)"),
+            ("CUSTOM", "Custom", "Use the threshold below"),
+        ],
+        default="DEFAULT",
+    )
+    threshold: FloatProperty(  # type: ignore[valid-type]
+        name="Threshold",
+        description="Refinement threshold ε, relative to the scene's radiance scale",
+        default=0.05,
+        min=1e-5,
+        max=10.0,
+        precision=4,
+    )
+    smoothing_angle: FloatProperty(  # type: ignore[valid-type]
+        name="Smoothing Angle",
+        description="Corners of faces whose normals differ by less than this are averaged",
+        subtype="ANGLE",
+        default=math.radians(30.0),
+        min=0.0,
+        max=math.pi,
+    )
+    object_source: EnumProperty(  # type: ignore[valid-type]
+        name="Objects",
+        description="Which objects take part in the bake",
+        items=[
+            ("VISIBLE", "All Visible", "Every visible mesh object"),
+            ("COLLECTION", "Collection", "The mesh objects of one collection"),
+        ],
+        default="VISIBLE",
+    )
+    collection: PointerProperty(  # type: ignore[valid-type]
+        name="Collection", description="Collection whose mesh objects are baked", type=bpy.types.Collection
+    )
+    threads: IntProperty(  # type: ignore[valid-type]
+        name="Threads", description="Solver threads (0 = all cores)", default=0, min=0, max=1024
+    )
+    display_radiosity: BoolProperty(  # type: ignore[valid-type]
+        name="Display Radiosity",
+        description="Show the baked radiance through an emission material instead of the objects' materials",
+        default=False,
+        update=_update_display,
+    )
+
+
+def bake_settings(scene: bpy.types.Scene) -> BakeSettings:
+    """The scene's settings as a plain :class:`BakeSettings`."""
+    p = scene.sthr
+    if p.use_scene_frame_range:
+        start, end = scene.frame_start, scene.frame_end
+    else:
+        start, end = p.frame_start, p.frame_end
+    collection = None
+    if p.object_source == "COLLECTION":
+        collection = p.collection.name if p.collection is not None else ""
+    return BakeSettings(
+        frame_start=start,
+        frame_end=end,
+        fps=scene.render.fps / scene.render.fps_base,
+        order=order_for(p.time_basis),
+        threshold=threshold_for(p.quality, p.threshold),
+        smoothing_angle=p.smoothing_angle,
+        threads=p.threads,
+        collection=collection,
+    )
+
+
+classes = (STHR_PG_settings,)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.sthr = PointerProperty(type=STHR_PG_settings)
+
+
+def unregister() -> None:
+    del bpy.types.Scene.sthr
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

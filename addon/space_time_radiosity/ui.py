@@ -1,0 +1,65 @@
+"""The Space-Time Radiosity panel in Render properties (drawing only)."""
+
+from __future__ import annotations
+
+import bpy
+
+__all__ = ["STHR_PT_bake", "classes", "register", "unregister"]
+
+
+class STHR_PT_bake(bpy.types.Panel):
+    """Settings and buttons of the space-time radiosity bake"""
+
+    bl_label = "Space-Time Radiosity"
+    bl_idname = "STHR_PT_bake"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.sthr
+
+        col = layout.column(heading="Frames")
+        col.prop(props, "use_scene_frame_range")
+        sub = col.column(align=True)
+        sub.active = not props.use_scene_frame_range
+        sub.prop(props, "frame_start")
+        sub.prop(props, "frame_end")
+
+        col = layout.column()
+        col.prop(props, "time_basis")
+        col.prop(props, "quality")
+        sub = col.column()
+        sub.active = props.quality == "CUSTOM"
+        sub.prop(props, "threshold")
+        col.prop(props, "smoothing_angle")
+
+        col = layout.column()
+        col.prop(props, "object_source")
+        if props.object_source == "COLLECTION":
+            col.prop(props, "collection")
+        col.prop(props, "threads")
+
+        col = layout.column()
+        col.scale_y = 1.4
+        col.operator("sthr.bake", icon="RENDER_ANIMATION")
+        row = layout.row(align=True)
+        row.operator("sthr.clear_bake", icon="X")
+        row.prop(props, "display_radiosity", toggle=True, icon="SHADING_RENDERED")
+
+
+classes = (STHR_PT_bake,)
+
+
+def register() -> None:
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister() -> None:
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
