@@ -68,7 +68,10 @@ def fill_manifest(text: str, wheels: list[Path]) -> str:
     if wheels:
         platforms = sorted({wheel_platform(w) for w in wheels})
         text = re.sub(
-            r"^platforms\s*=\s*\[[^\]]*\]", "platforms = [" + ", ".join(f'"{p}"' for p in platforms) + "]", text, flags=re.M
+            r"^platforms\s*=\s*\[[^\]]*\]",
+            "platforms = [" + ", ".join(f'"{p}"' for p in platforms) + "]",
+            text,
+            flags=re.M,
         )
     return text
 

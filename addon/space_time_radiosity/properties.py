@@ -12,7 +12,7 @@ from .core.settings import BASIS_ORDERS, BakeSettings, order_for, threshold_for
 __all__ = ["STHR_PG_settings", "classes", "register", "unregister", "bake_settings"]
 
 
-def _update_display(self: "STHR_PG_settings", context: bpy.types.Context) -> None:
+def _update_display(self: STHR_PG_settings, context: bpy.types.Context) -> None:
     from .blender import bake_back
 
     bake_back.set_display(self.display_radiosity)

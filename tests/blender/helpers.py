@@ -13,15 +13,27 @@ def clear_scene() -> None:
     """Delete every object and every data-block a test could compare."""
     for ob in list(bpy.data.objects):
         bpy.data.objects.remove(ob)
-    for coll in (bpy.data.meshes, bpy.data.materials, bpy.data.lights, bpy.data.cameras, bpy.data.actions,
-                 bpy.data.node_groups, bpy.data.images):
+    for coll in (
+        bpy.data.meshes,
+        bpy.data.materials,
+        bpy.data.lights,
+        bpy.data.cameras,
+        bpy.data.actions,
+        bpy.data.node_groups,
+        bpy.data.images,
+    ):
         for idb in list(coll):
             if idb.users == 0 or coll is not bpy.data.images:
                 coll.remove(idb)
 
 
-def diffuse_material(name: str, color: Sequence[float], emission: Sequence[float] = (0, 0, 0), strength: float = 0.0,
-                     principled: bool = True) -> bpy.types.Material:
+def diffuse_material(
+    name: str,
+    color: Sequence[float],
+    emission: Sequence[float] = (0, 0, 0),
+    strength: float = 0.0,
+    principled: bool = True,
+) -> bpy.types.Material:
     """A Principled (or Diffuse) BSDF material with the given base colour and emission."""
     mat = bpy.data.materials.new(name)
     nt = mat.node_tree

@@ -57,12 +57,20 @@ def direct_solution(sthr, data: dict[str, object]):
     bbox, bv, bs, bi, path = data["box"]
     world = np.tile(np.eye(4), (FRAMES, 1, 1))
     world[:, :3, 3] = path
-    i_box = scene.add_object("Box", bv.astype(np.float64), bs, bi, np.full((len(bs), 3), f32(0.7), np.float64),
-                             np.zeros((len(bs), 3)), world)
+    i_box = scene.add_object(
+        "Box", bv.astype(np.float64), bs, bi, np.full((len(bs), 3), f32(0.7), np.float64), np.zeros((len(bs), 3)), world
+    )
     room, rv, rs, ri, ceiling = data["room"]
     emission = np.where(ceiling[:, None], 2.0, 0.0) * np.ones((1, 3))
-    i_room = scene.add_object("Room", rv.astype(np.float64), rs, ri, np.full((len(rs), 3), f32(0.6), np.float64),
-                              emission, np.tile(np.eye(4), (FRAMES, 1, 1)))
+    i_room = scene.add_object(
+        "Room",
+        rv.astype(np.float64),
+        rs,
+        ri,
+        np.full((len(rs), 3), f32(0.6), np.float64),
+        emission,
+        np.tile(np.eye(4), (FRAMES, 1, 1)),
+    )
     settings = sthr.Settings(**bake_settings(bpy.context.scene).solver_kwargs())
     return sthr.solve(scene, settings), {"Box": i_box, "Room": i_room}
 
@@ -93,8 +101,10 @@ def test_moving_box_matches_the_python_api(empty_scene, sthr, tmp_path):
     solution, index = direct_solution(sthr, data)
     box = data["box"][0]
     room = data["room"][0]
-    baked = {name: np.stack([read_radiance(ob, f) for f in range(1, FRAMES + 1)]) for name, ob in
-             (("Box", box), ("Room", room))}
+    baked = {
+        name: np.stack([read_radiance(ob, f) for f in range(1, FRAMES + 1)])
+        for name, ob in (("Box", box), ("Room", room))
+    }
     for name, arr in baked.items():
         np.testing.assert_allclose(arr, solution.corner_radiance(index[name]), rtol=1e-5, atol=1e-6)
     # The colours change across frames: the box's shadow moves over the floor.

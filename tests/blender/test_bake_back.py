@@ -133,3 +133,54 @@ def test_animation_survives_save_and_reload(empty_scene, tmp_path):
     bake_back.clear_bake()
     assert not any(o.get(bake_back.TAG) for o in bpy.data.objects)
     assert not any(g.get(bake_back.TAG) for g in bpy.data.node_groups)
+
+
+def _quad_with_two_frames(engine: str, tmp_path) -> dict[int, float]:
+    """A camera-filling quad baked with two uniform colours; the rendered mean per frame."""
+    from helpers import render_mean
+
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 2
+    me = bpy.data.meshes.new("Quad")
+    me.from_pydata([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)], [], [[0, 1, 2, 3]])
+    ob = bpy.data.objects.new("Quad", me)
+    scene.collection.objects.link(ob)
+    ex = _export()
+    rad = {"Quad": np.array([[[0.25, 0.5, 1.0]] * 4, [[3.0, 0.5, 0.25]] * 4], np.float32)}
+    bake_back.apply_solution(ex, rad)
+    scene.sthr.display_radiosity = True
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(cam)
+    cam.data.type = "ORTHO"
+    cam.data.ortho_scale = 1.0  # well inside the quad
+    cam.location = (0, 0, 2)
+    scene.camera = cam
+    scene.world = None
+    r = scene.render
+    r.engine = engine
+    r.resolution_x = r.resolution_y = 8
+    r.image_settings.file_format = "OPEN_EXR"
+    r.image_settings.color_depth = "32"
+    scene.view_settings.view_transform = "Standard"
+    if engine == "CYCLES":
+        scene.cycles.samples = 1
+        scene.cycles.use_denoising = False
+    return {f: render_mean(str(tmp_path / f"{engine}{f}.exr"), f) for f in (1, 2)}
+
+
+def test_cycles_renders_the_display_mode(empty_scene, tmp_path):
+    means = _quad_with_two_frames("CYCLES", tmp_path)
+    # Uniform emission over the whole view: exact up to float32 (no noise to allow for).
+    assert means[1] == pytest.approx((0.25 + 0.5 + 1.0) / 3, rel=1e-5)
+    assert means[2] == pytest.approx((3.0 + 0.5 + 0.25) / 3, rel=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    not __import__("os").environ.get("STHR_EEVEE_TESTS"),
+    reason="set STHR_EEVEE_TESTS=1 (EEVEE compiles shaders in software here: about 1-2 minutes)",
+)
+def test_eevee_renders_the_display_mode(empty_scene, tmp_path):
+    means = _quad_with_two_frames("BLENDER_EEVEE", tmp_path)
+    assert means[1] == pytest.approx((0.25 + 0.5 + 1.0) / 3, rel=1e-3)
+    assert means[2] == pytest.approx((3.0 + 0.5 + 0.25) / 3, rel=1e-3)

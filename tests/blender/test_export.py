@@ -102,7 +102,7 @@ def test_lights_in_solver_units(empty_scene):
     _light("Sun", "SUN", energy=3.0, exposure=1.0)
     area = _light("Area", "AREA", energy=20.0, shape="RECTANGLE", size=2.0, size_y=0.5)
     area.scale = (1.0, 2.0, 1.0)
-    disk = _light("Disk", "AREA", energy=10.0, shape="DISK", size=1.0)
+    _light("Disk", "AREA", energy=10.0, shape="DISK", size=1.0)
     ex = _export()
     lights = {light.name: light for light in ex.lights}
     p = lights["Point"]

@@ -41,7 +41,7 @@ def test_extension_installs_and_registers(packages: dict[str, Path], tmp_path: P
     out = _run(
         f"""
         import bpy, addon_utils
-        r = bpy.ops.extensions.package_install_files(filepath={str(packages['extension'])!r},
+        r = bpy.ops.extensions.package_install_files(filepath={str(packages["extension"])!r},
                                                      repo="user_default", enable_on_install=True)
         assert r == {{'FINISHED'}}, r
         pkg = "bl_ext.user_default.space_time_radiosity"
@@ -65,7 +65,7 @@ def test_legacy_addon_installs_and_registers(packages: dict[str, Path], tmp_path
     out = _run(
         f"""
         import bpy, addon_utils
-        bpy.ops.preferences.addon_install(filepath={str(packages['legacy'])!r}, overwrite=True)
+        bpy.ops.preferences.addon_install(filepath={str(packages["legacy"])!r}, overwrite=True)
         addon_utils.enable("space_time_radiosity", default_set=True)
         assert addon_utils.check("space_time_radiosity") == (True, True)
         assert hasattr(bpy.types.Scene, "sthr")

@@ -69,7 +69,9 @@ def participating_objects(
 # ------------------------------------------------------------------------------------------------
 
 
-def _socket_color(socket: bpy.types.NodeSocket, fallback: Sequence[float], warnings: list[str], what: str) -> np.ndarray:
+def _socket_color(
+    socket: bpy.types.NodeSocket, fallback: Sequence[float], warnings: list[str], what: str
+) -> np.ndarray:
     """Constant colour of a shader input; an RGB node is followed, anything else falls back."""
     if socket.is_linked:
         src = socket.links[0].from_node
@@ -84,7 +86,9 @@ def _socket_value(socket: bpy.types.NodeSocket) -> float:
     return 0.0 if socket.is_linked else float(socket.default_value)
 
 
-def material_radiometry(mat: bpy.types.Material | None, warnings: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+def material_radiometry(
+    mat: bpy.types.Material | None, warnings: list[str] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Diffuse reflectance (clamped to [0, 0.999]) and emitted radiance of a material.
 
     Principled BSDF: Base Color and Emission Color × Emission Strength; Diffuse BSDF: Color;
@@ -113,7 +117,9 @@ def material_radiometry(mat: bpy.types.Material | None, warnings: list[str] | No
         rho = _socket_color(shader.inputs["Color"], mat.diffuse_color, warn, what)
     elif shader.bl_idname == "ShaderNodeEmission":
         rho = np.zeros(3)
-        emit = _socket_color(shader.inputs["Color"], (1.0, 1.0, 1.0), warn, what) * _socket_value(shader.inputs["Strength"])
+        emit = _socket_color(shader.inputs["Color"], (1.0, 1.0, 1.0), warn, what) * _socket_value(
+            shader.inputs["Strength"]
+        )
     else:
         warn.append(f"{what}: shader {shader.bl_idname} is not supported; using its viewport colour")
     return np.clip(rho, 0.0, MAX_REFLECTANCE), np.maximum(emit, 0.0)
@@ -290,7 +296,9 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
             )
         elif light.type == "SUN":
             out.lights.append(
-                ExportedLight(lob.name, "SUN", position, direction, tint, np.array([units.sun_irradiance(p) for p in power]))
+                ExportedLight(
+                    lob.name, "SUN", position, direction, tint, np.array([units.sun_irradiance(p) for p in power])
+                )
             )
         elif light.type == "AREA":
             out.meshes.append(_area_light_emitter(lob, m, power, tint))

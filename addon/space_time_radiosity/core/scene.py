@@ -134,7 +134,9 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
             np.ascontiguousarray(m.reflectance, dtype=np.float64),
             np.ascontiguousarray(m.emission, dtype=np.float64),
             np.ascontiguousarray(m.world_from_object, dtype=np.float64),
-            emission_scale=None if m.emission_scale is None else np.ascontiguousarray(m.emission_scale, dtype=np.float64),
+            emission_scale=None
+            if m.emission_scale is None
+            else np.ascontiguousarray(m.emission_scale, dtype=np.float64),
             two_sided=m.two_sided,
         )
         if not m.is_light:
