@@ -48,7 +48,7 @@ def addon_registered():
 def empty_scene(addon_registered):
     """Reset to the startup file, then remove every object and orphan data-block."""
     bpy.ops.wm.read_homefile(app_template="")
-    from helpers import clear_scene
+    from blender_helpers import clear_scene
 
     clear_scene()
     yield bpy.context.scene

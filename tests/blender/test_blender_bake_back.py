@@ -11,7 +11,7 @@ import math
 import bpy
 import numpy as np
 import pytest
-from helpers import box_arrays, diffuse_material, mesh_object, read_radiance, snapshot
+from blender_helpers import box_arrays, diffuse_material, mesh_object, read_radiance, snapshot
 
 from space_time_radiosity.blender import bake_back, export
 from space_time_radiosity.properties import bake_settings
@@ -137,7 +137,7 @@ def test_animation_survives_save_and_reload(empty_scene, tmp_path):
 
 def _quad_with_two_frames(engine: str, tmp_path) -> dict[int, float]:
     """A camera-filling quad baked with two uniform colours; the rendered mean per frame."""
-    from helpers import render_mean
+    from blender_helpers import render_mean
 
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, 2

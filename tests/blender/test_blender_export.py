@@ -7,7 +7,7 @@ import math
 import bpy
 import numpy as np
 import pytest
-from helpers import box_arrays, diffuse_material, keyframe_path, mesh_object, snapshot
+from blender_helpers import box_arrays, diffuse_material, keyframe_path, mesh_object, snapshot
 
 from space_time_radiosity.blender import export
 from space_time_radiosity.properties import bake_settings
