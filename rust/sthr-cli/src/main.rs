@@ -1,0 +1,261 @@
+//! `sthr`: solve a scene file or a built-in scene with space-time hierarchical radiosity.
+//!
+//! ```text
+//! sthr solve SCENE.json --out DIR        solve a scene file, write radiance per frame
+//! sthr solve --scene spots --out DIR     solve a built-in scene
+//! sthr info SCENE.json | --scene NAME    summarise a scene
+//! sthr export --scene NAME FILE.json     write a built-in scene as a scene file
+//! ```
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+use sthr::{scenes, Method, Progress, Scene, Settings};
+
+#[derive(Parser)]
+#[command(
+    name = "sthr",
+    version,
+    about = "Space-time hierarchical radiosity for animated scenes"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Solve a scene and write per-corner radiance for every frame (.npy) and statistics.
+    Solve(SolveArgs),
+    /// Print a summary of a scene.
+    Info(SceneArg),
+    /// Write a built-in scene as a JSON scene file.
+    Export {
+        /// Built-in scene name.
+        #[arg(long)]
+        scene: String,
+        /// Output file.
+        file: PathBuf,
+    },
+}
+
+#[derive(Args)]
+struct SceneArg {
+    /// Scene file (JSON, docs/scene-format.md).
+    file: Option<PathBuf>,
+    /// A built-in scene instead: cornell, spots, closed_box, moving_box_room, case_a, case_b.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Override the number of frames of a built-in scene.
+    #[arg(long)]
+    frames: Option<usize>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Quality {
+    Preview,
+    Default,
+    Production,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum MethodArg {
+    SpaceTime,
+    FrameByFrame,
+}
+
+#[derive(Args)]
+struct SolveArgs {
+    #[command(flatten)]
+    scene: SceneArg,
+    /// Output folder.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Quality preset.
+    #[arg(long, value_enum, default_value = "default")]
+    quality: Quality,
+    /// Space-time (default) or the frame-by-frame baseline.
+    #[arg(long, value_enum, default_value = "space-time")]
+    method: MethodArg,
+    /// Time basis order: 1 (Haar), 2 (M2, linear), 3.
+    #[arg(long)]
+    order: Option<usize>,
+    /// Refinement threshold (relative to the scene's radiance scale).
+    #[arg(long)]
+    threshold: Option<f64>,
+    /// Worker threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Stop with an error above this estimated memory (MB).
+    #[arg(long)]
+    memory_budget_mb: Option<f64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn load(arg: &SceneArg) -> Result<(Scene, String)> {
+    match (&arg.file, &arg.scene) {
+        (Some(f), None) => Ok((Scene::read(f)?, f.display().to_string())),
+        (None, Some(name)) => {
+            let mut s = match (name.as_str(), arg.frames) {
+                ("cornell", Some(n)) => scenes::cornell(n),
+                ("spots", Some(n)) => scenes::spots(n),
+                ("moving_box_room", Some(n)) => scenes::moving_box_room(0.5, n),
+                ("case_a", Some(n)) => scenes::case_a(n),
+                ("case_b", Some(n)) => scenes::case_b(n),
+                (n, _) => scenes::by_name(n).with_context(|| {
+                    format!(
+                        "unknown scene '{n}'; built-in scenes: {}",
+                        scenes::NAMES.join(", ")
+                    )
+                })?,
+            };
+            s.version = sthr::scene::SCENE_FORMAT_VERSION;
+            Ok((s, format!("built-in '{name}'")))
+        }
+        (Some(_), Some(_)) => bail!("give either a scene file or --scene, not both"),
+        (None, None) => bail!("give a scene file or --scene NAME"),
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info(arg) => {
+            let (scene, label) = load(&arg)?;
+            let report = scene.validate()?;
+            println!("scene      {label}");
+            println!(
+                "frames     {} from {} at {} fps ({:.2} s)",
+                scene.frames.count,
+                scene.frames.start,
+                scene.frames.fps,
+                scene.frames.duration()
+            );
+            println!("objects    {}", scene.objects.len());
+            for o in &scene.objects {
+                let moving = o.world_from_object.len() > 1
+                    && o.world_from_object.windows(2).any(|w| w[0] != w[1]);
+                println!(
+                    "  {:<16} {:>6} faces{}",
+                    o.name,
+                    o.mesh.face_sizes.len(),
+                    if moving { "  (moving)" } else { "" }
+                );
+            }
+            println!("lights     {}", scene.lights.len());
+            println!(
+                "faces      {} ({} skipped for zero area)",
+                scene.face_count(),
+                report.skipped_faces.len()
+            );
+        }
+        Command::Export { scene, file } => {
+            let s = scenes::by_name(&scene).with_context(|| format!("unknown scene '{scene}'"))?;
+            std::fs::write(&file, s.to_json())
+                .with_context(|| format!("writing {}", file.display()))?;
+            println!("wrote {}", file.display());
+        }
+        Command::Solve(args) => solve(&args)?,
+    }
+    Ok(())
+}
+
+fn solve(args: &SolveArgs) -> Result<()> {
+    let (scene, label) = load(&args.scene)?;
+    let mut settings = match args.quality {
+        Quality::Preview => Settings::preview(),
+        Quality::Default => Settings::default(),
+        Quality::Production => Settings::production(),
+    };
+    settings.method = match args.method {
+        MethodArg::SpaceTime => Method::SpaceTime,
+        MethodArg::FrameByFrame => Method::FrameByFrame,
+    };
+    if let Some(o) = args.order {
+        settings.order = o;
+    }
+    if let Some(t) = args.threshold {
+        settings.threshold = t;
+    }
+    settings.threads = args.threads;
+    settings.memory_budget_mb = args.memory_budget_mb;
+
+    let progress = Arc::new(Progress::new());
+    {
+        let p = Arc::clone(&progress);
+        ctrlc::set_handler(move || p.cancel()).context("installing the Ctrl-C handler")?;
+    }
+    let worker = {
+        let p = Arc::clone(&progress);
+        let settings = settings.clone();
+        std::thread::spawn(move || sthr::solve(&scene, &settings, &p))
+    };
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(1000);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:40} {percent:>3}% {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b
+    };
+    bar.set_message(format!("solving {label}"));
+    while !worker.is_finished() {
+        bar.set_position((progress.fraction() * 1000.0) as u64);
+        bar.set_message(progress.message());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    bar.finish_and_clear();
+    let solution = match worker.join() {
+        Ok(Ok(s)) => s,
+        Ok(Err(sthr::Error::Cancelled)) => bail!("cancelled; nothing was written"),
+        Ok(Err(e)) => return Err(e.into()),
+        Err(_) => bail!("the solver thread panicked (a bug: please report it with the scene)"),
+    };
+    solution.write_dir(&args.out)?;
+    let s = solution.stats();
+    println!(
+        "solved {label}: {} frames, method {}, order {}",
+        solution.frames().count,
+        s.method,
+        s.order
+    );
+    println!(
+        "  time       {:.2} s (refine {:.2}, gather {:.2}, push-pull {:.2}, output {:.2})",
+        s.total_seconds, s.refine_seconds, s.gather_seconds, s.push_pull_seconds, s.output_seconds
+    );
+    println!("  hierarchy  {} elements ({} leaves), {} links + {} light links, {} space / {} time splits", s.elements, s.leaves, s.links, s.light_links, s.space_splits, s.time_splits);
+    println!(
+        "  work       {} shadow rays, {} interactions, {} iterations ({})",
+        s.shadow_rays,
+        s.interactions,
+        s.iterations,
+        if s.converged {
+            "converged"
+        } else {
+            "NOT converged"
+        }
+    );
+    println!(
+        "  memory     {:.1} MB peak resident; elements {:.1} MB, links {:.1} MB",
+        s.peak_memory_mb,
+        s.element_bytes as f64 / 1e6,
+        s.link_bytes as f64 / 1e6
+    );
+    if s.negative_clamped > 0 {
+        println!(
+            "  clamped    {} negative corner samples",
+            s.negative_clamped
+        );
+    }
+    println!("  wrote      {}", args.out.join("solution.json").display());
+    Ok(())
+}

@@ -1,0 +1,357 @@
+//! Patches (input faces), their sub-regions (the spatial part of a space-time element), world
+//! placement at a time t, sample points, and the analytic point-to-polygon form factor.
+//!
+//! A triangle face is parametrised as p(u, v) = p₀ + u(p₁ − p₀) + v(p₂ − p₀) on u, v ≥ 0,
+//! u + v ≤ 1; a quad as the bilinear patch p(u, v) = (1−u)(1−v)p₀ + u(1−v)p₁ + uv p₂ + (1−u)v p₃
+//! on [0, 1]². A region is a sub-triangle (three parameter points) or a sub-rectangle of that
+//! parameter domain; a 4-way split halves its edges.
+
+use crate::quadrature::Rule2;
+use glam::{DAffine3, DVec3};
+
+/// The spatial support of an element: a part of one input face, in face parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Region {
+    /// Sub-triangle of a triangle face: its three corners in face parameters (u, v).
+    Tri([[f64; 2]; 3]),
+    /// Sub-rectangle [u0, u1] × [v0, v1] of a quad face.
+    Quad {
+        /// Lower u.
+        u0: f64,
+        /// Upper u.
+        u1: f64,
+        /// Lower v.
+        v0: f64,
+        /// Upper v.
+        v1: f64,
+    },
+}
+
+impl Region {
+    /// The whole face.
+    #[must_use]
+    pub fn whole(corners: usize) -> Region {
+        if corners == 3 {
+            Region::Tri([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+        } else {
+            Region::Quad {
+                u0: 0.0,
+                u1: 1.0,
+                v0: 0.0,
+                v1: 1.0,
+            }
+        }
+    }
+
+    /// Map local coordinates (a, b) of the region's reference domain (unit triangle for `Tri`,
+    /// unit square for `Quad`) to face parameters.
+    #[must_use]
+    pub fn to_face(&self, a: f64, b: f64) -> [f64; 2] {
+        match *self {
+            Region::Tri(c) => [
+                c[0][0] + a * (c[1][0] - c[0][0]) + b * (c[2][0] - c[0][0]),
+                c[0][1] + a * (c[1][1] - c[0][1]) + b * (c[2][1] - c[0][1]),
+            ],
+            Region::Quad { u0, u1, v0, v1 } => [u0 + a * (u1 - u0), v0 + b * (v1 - v0)],
+        }
+    }
+
+    /// Corners of the region in face parameters (3 or 4, counter-clockwise like the face).
+    #[must_use]
+    pub fn corners(&self) -> Vec<[f64; 2]> {
+        match *self {
+            Region::Tri(c) => c.to_vec(),
+            Region::Quad { u0, u1, v0, v1 } => vec![[u0, v0], [u1, v0], [u1, v1], [u0, v1]],
+        }
+    }
+
+    /// The four children of a 4-way split, in a fixed order.
+    #[must_use]
+    pub fn split4(&self) -> [Region; 4] {
+        match *self {
+            Region::Tri(c) => {
+                let m = |i: usize, j: usize| [(c[i][0] + c[j][0]) / 2.0, (c[i][1] + c[j][1]) / 2.0];
+                let (m01, m12, m20) = (m(0, 1), m(1, 2), m(2, 0));
+                [
+                    Region::Tri([c[0], m01, m20]),
+                    Region::Tri([m01, c[1], m12]),
+                    Region::Tri([m20, m12, c[2]]),
+                    Region::Tri([m12, m20, m01]),
+                ]
+            }
+            Region::Quad { u0, u1, v0, v1 } => {
+                let (um, vm) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0);
+                [
+                    Region::Quad {
+                        u0,
+                        u1: um,
+                        v0,
+                        v1: vm,
+                    },
+                    Region::Quad {
+                        u0: um,
+                        u1,
+                        v0,
+                        v1: vm,
+                    },
+                    Region::Quad {
+                        u0: um,
+                        u1,
+                        v0: vm,
+                        v1,
+                    },
+                    Region::Quad {
+                        u0,
+                        u1: um,
+                        v0: vm,
+                        v1,
+                    },
+                ]
+            }
+        }
+    }
+
+    /// How far inside the region a face-parameter point lies (≥ 0 inside; larger is deeper).
+    #[must_use]
+    pub fn inside_margin(&self, p: [f64; 2]) -> f64 {
+        match *self {
+            Region::Tri(c) => {
+                let (x0, y0) = (c[1][0] - c[0][0], c[1][1] - c[0][1]);
+                let (x1, y1) = (c[2][0] - c[0][0], c[2][1] - c[0][1]);
+                let det = x0 * y1 - x1 * y0;
+                let (px, py) = (p[0] - c[0][0], p[1] - c[0][1]);
+                let a = (px * y1 - x1 * py) / det;
+                let b = (x0 * py - px * y0) / det;
+                a.min(b).min(1.0 - a - b)
+            }
+            Region::Quad { u0, u1, v0, v1 } => {
+                let su = ((p[0] - u0) / (u1 - u0)).min((u1 - p[0]) / (u1 - u0));
+                let sv = ((p[1] - v0) / (v1 - v0)).min((v1 - p[1]) / (v1 - v0));
+                su.min(sv)
+            }
+        }
+    }
+
+    /// Whether this is a triangle region.
+    #[must_use]
+    pub fn is_tri(&self) -> bool {
+        matches!(self, Region::Tri(_))
+    }
+}
+
+/// One input face: its object, index and object-space corners.
+#[derive(Debug, Clone)]
+pub struct Patch {
+    /// Object index in the scene.
+    pub object: u32,
+    /// Face index in the object's mesh.
+    pub face: u32,
+    /// Index of the object's motion in the solver's motion table.
+    pub motion: u32,
+    /// Object-space corners (3 or 4 used).
+    pub corners: [DVec3; 4],
+    /// Number of corners, 3 or 4.
+    pub n: u8,
+    /// Diffuse reflectance per channel.
+    pub rho: [f64; 3],
+    /// Emitted radiance per channel (before the object's emission scale).
+    pub emission: [f64; 3],
+}
+
+/// A face placed in the world at one time.
+#[derive(Debug, Clone, Copy)]
+pub struct PlacedFace {
+    /// World corners.
+    pub p: [DVec3; 4],
+    /// Number of corners.
+    pub n: u8,
+    /// Unit normal.
+    pub normal: DVec3,
+}
+
+impl Patch {
+    /// World placement of the face under `world_from_object`.
+    #[must_use]
+    pub fn place(&self, world_from_object: &DAffine3) -> PlacedFace {
+        let mut p = [DVec3::ZERO; 4];
+        for i in 0..self.n as usize {
+            p[i] = world_from_object.transform_point3(self.corners[i]);
+        }
+        let normal = if self.n == 3 {
+            (p[1] - p[0]).cross(p[2] - p[0])
+        } else {
+            (p[2] - p[0]).cross(p[3] - p[1])
+        }
+        .normalize_or_zero();
+        PlacedFace {
+            p,
+            n: self.n,
+            normal,
+        }
+    }
+
+    /// Object-space area of the whole face.
+    #[must_use]
+    pub fn object_area(&self) -> f64 {
+        let pf = self.place(&DAffine3::IDENTITY);
+        pf.region_area(&Region::whole(self.n as usize))
+    }
+}
+
+impl PlacedFace {
+    /// World point at face parameters (u, v).
+    #[must_use]
+    pub fn point(&self, uv: [f64; 2]) -> DVec3 {
+        let [u, v] = uv;
+        if self.n == 3 {
+            self.p[0] + u * (self.p[1] - self.p[0]) + v * (self.p[2] - self.p[0])
+        } else {
+            (1.0 - u) * (1.0 - v) * self.p[0]
+                + u * (1.0 - v) * self.p[1]
+                + u * v * self.p[2]
+                + (1.0 - u) * v * self.p[3]
+        }
+    }
+
+    /// World polygon of a region (straight edges: exact for triangles and planar quads).
+    #[must_use]
+    pub fn polygon(&self, region: &Region) -> ([DVec3; 4], usize) {
+        let mut out = [DVec3::ZERO; 4];
+        let c = region.corners();
+        for (i, uv) in c.iter().enumerate() {
+            out[i] = self.point(*uv);
+        }
+        (out, c.len())
+    }
+
+    /// World area of a region.
+    #[must_use]
+    pub fn region_area(&self, region: &Region) -> f64 {
+        let (p, n) = self.polygon(region);
+        let mut s = DVec3::ZERO;
+        for i in 1..n - 1 {
+            s += (p[i] - p[0]).cross(p[i + 1] - p[0]);
+        }
+        0.5 * s.length()
+    }
+
+    /// World sample points of a rule over a region (weights are the rule's, summing to 1).
+    pub fn sample_points<'a>(
+        &'a self,
+        region: &'a Region,
+        rule: &'a Rule2,
+    ) -> impl Iterator<Item = (DVec3, f64)> + 'a {
+        rule.points
+            .iter()
+            .zip(&rule.weights)
+            .map(move |(ab, w)| (self.point(region.to_face(ab[0], ab[1])), *w))
+    }
+}
+
+/// Clip a polygon to the half-space n·(y − x) ≥ 0 (Sutherland–Hodgman). At most 8 vertices out.
+fn clip_to_halfspace(poly: &[DVec3], x: DVec3, n: DVec3, out: &mut Vec<DVec3>) {
+    out.clear();
+    let k = poly.len();
+    for i in 0..k {
+        let a = poly[i];
+        let b = poly[(i + 1) % k];
+        let da = n.dot(a - x);
+        let db = n.dot(b - x);
+        if da >= 0.0 {
+            out.push(a);
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            let s = da / (da - db);
+            out.push(a + s * (b - a));
+        }
+    }
+}
+
+/// Analytic form factor from a differential area at `x` with unit normal `n` to a polygon
+/// (Lambert's contour formula, notes/theory.md §1.6):
+///
+/// F = (1/2π) |Σᵢ γᵢ n·(Rᵢ × Rᵢ₊₁)/|Rᵢ × Rᵢ₊₁||,  Rᵢ = vᵢ − x,  γᵢ = atan2(|Rᵢ × Rᵢ₊₁|, Rᵢ·Rᵢ₊₁).
+///
+/// The polygon is first clipped to the tangent half-space of x, and it emits only from its front
+/// side (`emitter_normal`), unless `two_sided`. Exact for any distance, including adjacent and
+/// touching polygons (the r → 0 case where point-to-point quadrature fails, theory §7.1).
+#[must_use]
+pub fn point_to_polygon(
+    x: DVec3,
+    n: DVec3,
+    poly: &[DVec3],
+    emitter_normal: DVec3,
+    two_sided: bool,
+) -> f64 {
+    if poly.len() < 3 {
+        return 0.0;
+    }
+    if !two_sided && emitter_normal.dot(x - poly[0]) <= 0.0 {
+        return 0.0;
+    }
+    let mut clipped = Vec::with_capacity(8);
+    clip_to_halfspace(poly, x, n, &mut clipped);
+    if clipped.len() < 3 {
+        return 0.0;
+    }
+    let k = clipped.len();
+    let mut sum = 0.0;
+    for i in 0..k {
+        let a = clipped[i] - x;
+        let b = clipped[(i + 1) % k] - x;
+        let c = a.cross(b);
+        let cl = c.length();
+        if cl < 1e-300 {
+            continue;
+        }
+        let gamma = cl.atan2(a.dot(b));
+        sum += gamma * n.dot(c) / cl;
+    }
+    (sum / (2.0 * std::f64::consts::PI)).abs().min(1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn square(z: f64, facing_down: bool) -> Vec<DVec3> {
+        let mut v = vec![
+            DVec3::new(0.0, 0.0, z),
+            DVec3::new(1.0, 0.0, z),
+            DVec3::new(1.0, 1.0, z),
+            DVec3::new(0.0, 1.0, z),
+        ];
+        if facing_down {
+            v.reverse();
+        }
+        v
+    }
+
+    /// notes/theory.md §1.1: dA on the normal through one corner of a 1×1 square at distance 1.
+    #[test]
+    fn corner_point_to_square() {
+        let f = point_to_polygon(DVec3::ZERO, DVec3::Z, &square(1.0, true), -DVec3::Z, false);
+        assert!((f - 0.138532).abs() < 1e-6, "{f}");
+        // Behind the emitter: nothing.
+        let f = point_to_polygon(DVec3::ZERO, DVec3::Z, &square(1.0, false), DVec3::Z, false);
+        assert_eq!(f, 0.0);
+    }
+
+    #[test]
+    fn splits_tile_the_region() {
+        for r in [Region::whole(3), Region::whole(4)] {
+            let pf = PlacedFace {
+                p: [
+                    DVec3::ZERO,
+                    DVec3::new(2.0, 0.0, 0.0),
+                    DVec3::new(2.0, 1.0, 0.0),
+                    DVec3::new(0.0, 1.0, 0.0),
+                ],
+                n: if r.is_tri() { 3 } else { 4 },
+                normal: DVec3::Z,
+            };
+            let a: f64 = r.split4().iter().map(|c| pf.region_area(c)).sum();
+            assert!((a - pf.region_area(&r)).abs() < 1e-14);
+        }
+    }
+}

@@ -1,0 +1,297 @@
+//! Rigid motion of an object, sampled per frame and evaluated at any time t.
+//!
+//! Each frame's `world_from_object` is decomposed as M = T · R · S (translation, rotation,
+//! per-axis scale; shear is rejected). Between frames i and i+1 translation and scale are
+//! interpolated linearly and rotation by slerp along the **shorter arc**: a rotation of more than
+//! 180° between two frames is taken the other way round, as any keyframe interpolator must
+//! without more information. Past the last frame (t ∈ [t_{N−1}, N/fps)) the last segment is
+//! extrapolated, so linear motions stay linear over the whole animation domain.
+
+use crate::scene::{Matrix4, IDENTITY};
+use glam::{DAffine3, DMat3, DQuat, DVec3};
+
+/// A decomposed affine transform: translation, rotation and per-axis scale.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Trs {
+    /// Translation.
+    pub translation: DVec3,
+    /// Rotation (unit quaternion).
+    pub rotation: DQuat,
+    /// Per-axis scale (a negative x scale encodes a mirror).
+    pub scale: DVec3,
+}
+
+impl Trs {
+    /// Decompose a row-major matrix.
+    ///
+    /// # Errors
+    /// A human-readable reason if the matrix is not affine, singular or shearing.
+    pub fn from_matrix(m: &Matrix4) -> Result<Self, String> {
+        if m[3][0].abs() > 1e-9
+            || m[3][1].abs() > 1e-9
+            || m[3][2].abs() > 1e-9
+            || (m[3][3] - 1.0).abs() > 1e-9
+        {
+            return Err("not affine (last row must be 0 0 0 1)".into());
+        }
+        let col = |j: usize| DVec3::new(m[0][j], m[1][j], m[2][j]);
+        let (c0, c1, c2) = (col(0), col(1), col(2));
+        let (n0, n1, n2) = (c0.length(), c1.length(), c2.length());
+        let nmax = n0.max(n1).max(n2);
+        if !(nmax > 0.0)
+            || n0 < 1e-12 * nmax.max(1.0)
+            || n1 < 1e-12 * nmax.max(1.0)
+            || n2 < 1e-12 * nmax.max(1.0)
+        {
+            return Err("singular (a zero scale)".into());
+        }
+        let tol = 1e-6;
+        if c0.dot(c1).abs() > tol * n0 * n1
+            || c0.dot(c2).abs() > tol * n0 * n2
+            || c1.dot(c2).abs() > tol * n1 * n2
+        {
+            return Err("shearing (the axes are not orthogonal); only rotation, translation and scale are supported".into());
+        }
+        let mut scale = DVec3::new(n0, n1, n2);
+        let mut r = DMat3::from_cols(c0 / n0, c1 / n1, c2 / n2);
+        if r.determinant() < 0.0 {
+            scale.x = -scale.x;
+            r = DMat3::from_cols(-r.x_axis, r.y_axis, r.z_axis);
+        }
+        Ok(Trs {
+            translation: DVec3::new(m[0][3], m[1][3], m[2][3]),
+            rotation: DQuat::from_mat3(&r).normalize(),
+            scale,
+        })
+    }
+
+    /// The transform as an affine map.
+    #[must_use]
+    pub fn to_affine(&self) -> DAffine3 {
+        DAffine3::from_scale_rotation_translation(self.scale, self.rotation, self.translation)
+    }
+
+    /// Interpolate (or extrapolate, for s outside [0, 1]) between two decompositions.
+    #[must_use]
+    pub fn interpolate(&self, other: &Trs, s: f64) -> Trs {
+        Trs {
+            translation: self.translation.lerp(other.translation, s),
+            rotation: slerp_extrapolating(self.rotation, other.rotation, s),
+            scale: self.scale.lerp(other.scale, s),
+        }
+    }
+}
+
+/// Slerp along the shorter arc that also extrapolates for s outside [0, 1].
+fn slerp_extrapolating(a: DQuat, b: DQuat, s: f64) -> DQuat {
+    let b = if a.dot(b) < 0.0 { -b } else { b };
+    let d = a.dot(b).clamp(-1.0, 1.0);
+    let theta = d.acos();
+    if theta < 1e-9 {
+        return a;
+    }
+    let sa = ((1.0 - s) * theta).sin() / theta.sin();
+    let sb = (s * theta).sin() / theta.sin();
+    (a * sa + b * sb).normalize()
+}
+
+/// The rigid motion of one object over the animation.
+#[derive(Debug, Clone)]
+pub struct RigidMotion {
+    keys: Vec<Trs>,
+    affines: Vec<DAffine3>,
+    fps: f64,
+}
+
+impl RigidMotion {
+    /// Build from per-frame matrices (1 entry = static). Matrices must already be validated.
+    #[must_use]
+    pub fn from_matrices(mats: &[Matrix4], fps: f64) -> Self {
+        let mats: &[Matrix4] = if mats.is_empty() { &[IDENTITY] } else { mats };
+        let mut keys: Vec<Trs> = mats
+            .iter()
+            .map(|m| {
+                Trs::from_matrix(m).unwrap_or(Trs {
+                    translation: DVec3::ZERO,
+                    rotation: DQuat::IDENTITY,
+                    scale: DVec3::ONE,
+                })
+            })
+            .collect();
+        // Drop a track that never changes: the static fast path.
+        if keys.windows(2).all(|w| w[0] == w[1]) {
+            keys.truncate(1);
+        }
+        let affines = keys.iter().map(Trs::to_affine).collect();
+        RigidMotion { keys, affines, fps }
+    }
+
+    /// A motion that never moves.
+    #[must_use]
+    pub fn fixed(m: DAffine3) -> Self {
+        let mut mm = IDENTITY;
+        for r in 0..3 {
+            for c in 0..3 {
+                mm[r][c] = m.matrix3.col(c)[r];
+            }
+            mm[r][3] = m.translation[r];
+        }
+        Self::from_matrices(&[mm], 1.0)
+    }
+
+    /// True when the object does not move at all.
+    #[must_use]
+    pub fn is_static(&self) -> bool {
+        self.keys.len() == 1
+    }
+
+    /// True when two motions are the same function of time (their relative geometry is fixed).
+    #[must_use]
+    pub fn same_as(&self, other: &RigidMotion) -> bool {
+        self.keys == other.keys
+    }
+
+    /// world_from_object at time t.
+    #[must_use]
+    pub fn at(&self, t: f64) -> DAffine3 {
+        let n = self.keys.len();
+        if n == 1 {
+            return self.affines[0];
+        }
+        let u = (t * self.fps).max(0.0);
+        let i = (u.floor() as usize).min(n - 2);
+        let s = u - i as f64;
+        if s == 0.0 {
+            return self.affines[i];
+        }
+        self.keys[i].interpolate(&self.keys[i + 1], s).to_affine()
+    }
+
+    /// A conservative world-space bounding box of the object-space box [lo, hi] over the
+    /// time interval [ta, tb].
+    ///
+    /// The box is the union of the exactly transformed boxes at ta, tb and every frame in between,
+    /// padded for the bulge of a rotating point away from the chord between two samples:
+    /// a point at distance r from the pivot rotating by θ leaves the chord by at most
+    /// r·(1 − cos(θ/2)) ≤ r·θ²/8, and a scale change Δs adds at most r·|Δs|·θ/2.
+    #[must_use]
+    pub fn bounds_over(&self, lo: DVec3, hi: DVec3, ta: f64, tb: f64) -> (DVec3, DVec3) {
+        let mut times = vec![ta, tb];
+        if !self.is_static() {
+            let fa = (ta * self.fps).ceil() as i64;
+            let fb = (tb * self.fps).floor() as i64;
+            for f in fa.max(0)..=fb {
+                times.push(f as f64 / self.fps);
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        let mut bmin = DVec3::splat(f64::INFINITY);
+        let mut bmax = DVec3::splat(f64::NEG_INFINITY);
+        let radius = lo.abs().max(hi.abs()).length();
+        let mut pad: f64 = 0.0;
+        let mut prev: Option<Trs> = None;
+        for &t in &times {
+            let a = self.at(t);
+            for c in 0..8 {
+                let p = DVec3::new(
+                    if c & 1 == 0 { lo.x } else { hi.x },
+                    if c & 2 == 0 { lo.y } else { hi.y },
+                    if c & 4 == 0 { lo.z } else { hi.z },
+                );
+                let w = a.transform_point3(p);
+                bmin = bmin.min(w);
+                bmax = bmax.max(w);
+            }
+            if !self.is_static() {
+                let trs = self.trs_at(t);
+                if let Some(p) = prev {
+                    let theta = p.rotation.angle_between(trs.rotation);
+                    let smax = p.scale.abs().max(trs.scale.abs()).max_element();
+                    let ds = (p.scale - trs.scale).abs().max_element();
+                    pad = pad.max(radius * (smax * theta * theta / 8.0 + ds * theta / 2.0));
+                }
+                prev = Some(trs);
+            }
+        }
+        (bmin - DVec3::splat(pad), bmax + DVec3::splat(pad))
+    }
+
+    fn trs_at(&self, t: f64) -> Trs {
+        let n = self.keys.len();
+        if n == 1 {
+            return self.keys[0];
+        }
+        let u = (t * self.fps).max(0.0);
+        let i = (u.floor() as usize).min(n - 2);
+        self.keys[i].interpolate(&self.keys[i + 1], u - i as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::translation;
+
+    #[test]
+    fn decomposition_round_trips() {
+        let r = DQuat::from_euler(glam::EulerRot::XYZ, 0.3, -1.1, 2.0);
+        let a = DAffine3::from_scale_rotation_translation(
+            DVec3::new(2.0, 0.5, 1.5),
+            r,
+            DVec3::new(1.0, 2.0, 3.0),
+        );
+        let m = RigidMotion::fixed(a);
+        let b = m.at(0.7);
+        assert!(a.matrix3.abs_diff_eq(b.matrix3, 1e-12));
+        assert!((a.translation - b.translation).length() < 1e-12);
+    }
+
+    #[test]
+    fn shear_and_singular_are_rejected() {
+        let mut m = IDENTITY;
+        m[0][1] = 0.5;
+        assert!(Trs::from_matrix(&m).unwrap_err().contains("shear"));
+        let mut m = IDENTITY;
+        m[1][1] = 0.0;
+        assert!(Trs::from_matrix(&m).unwrap_err().contains("singular"));
+    }
+
+    #[test]
+    fn translation_is_linear_and_extrapolates() {
+        let m = RigidMotion::from_matrices(
+            &[translation(0.0, 0.0, 1.0), translation(0.0, 0.0, 2.0)],
+            2.0,
+        );
+        assert!((m.at(0.25).translation.z - 1.5).abs() < 1e-12);
+        assert!((m.at(0.75).translation.z - 2.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn interval_bounds_contain_the_moving_box() {
+        let mats: Vec<Matrix4> = (0..5)
+            .map(|i| {
+                let a = DAffine3::from_rotation_z(i as f64 * 0.9)
+                    * DAffine3::from_translation(DVec3::new(1.0, 0.0, 0.0));
+                let mut mm = IDENTITY;
+                for r in 0..3 {
+                    for c in 0..3 {
+                        mm[r][c] = a.matrix3.col(c)[r];
+                    }
+                    mm[r][3] = a.translation[r];
+                }
+                mm
+            })
+            .collect();
+        let m = RigidMotion::from_matrices(&mats, 1.0);
+        let (lo, hi) = (DVec3::splat(-0.1), DVec3::splat(0.1));
+        let (bmin, bmax) = m.bounds_over(lo, hi, 0.0, 4.0);
+        for k in 0..=400 {
+            let t = k as f64 * 0.01;
+            let p = m.at(t).transform_point3(DVec3::new(0.1, 0.1, 0.1));
+            assert!(
+                p.cmpge(bmin - 1e-12).all() && p.cmple(bmax + 1e-12).all(),
+                "t={t} p={p}"
+            );
+        }
+    }
+}

@@ -1,0 +1,337 @@
+//! The solution and its views: per-corner radiance at every frame (DESIGN.md §4,
+//! Reconstruction), point queries for lightmaps, and `.npy` output.
+//!
+//! A corner's radiance at frame f is the value at t_f of the leaf element under that corner,
+//! averaged (weighted by leaf area) with the corners of the other faces of the same object that
+//! share the vertex and whose normals are within the smoothing angle, so hard edges stay crisp.
+//! Negative values that a higher-order time basis can produce are clamped to 0 and counted.
+
+use crate::error::{Error, Result};
+use crate::hierarchy::Hierarchy;
+use crate::scene::{FrameRange, Scene};
+use crate::stats::Stats;
+use crate::transport::Transport;
+use rayon::prelude::*;
+use std::io::Write;
+use std::path::Path;
+
+/// One solved clock: the whole animation (space-time) or one frame (frame-by-frame).
+pub struct Part {
+    /// Kernels, geometry and motions.
+    pub transport: Transport,
+    /// Elements and their radiance.
+    pub hierarchy: Hierarchy,
+}
+
+/// Per-object output.
+#[derive(Debug, Clone)]
+pub struct ObjectOutput {
+    /// Object name.
+    pub name: String,
+    /// Number of face corners.
+    pub corners: usize,
+    /// Radiance, frames × corners × RGB, row-major.
+    pub radiance: Vec<f32>,
+}
+
+/// The result of a solve.
+pub struct Solution {
+    frames: FrameRange,
+    objects: Vec<ObjectOutput>,
+    parts: Vec<Part>,
+    /// patch index of (object, face), or u32::MAX for a skipped face.
+    patch_of: Vec<Vec<u32>>,
+    /// Statistics of the solve.
+    pub stats: Stats,
+}
+
+const TRI_CORNERS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+const QUAD_CORNERS: [[f64; 2]; 4] = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+
+impl Solution {
+    pub(crate) fn new(scene: &Scene, parts: Vec<Part>, smoothing_angle: f64, stats: Stats) -> Self {
+        let mut patch_of: Vec<Vec<u32>> = scene
+            .objects
+            .iter()
+            .map(|o| vec![u32::MAX; o.mesh.face_sizes.len()])
+            .collect();
+        if let Some(p) = parts.first() {
+            for (pi, patch) in p.transport.patches.iter().enumerate() {
+                patch_of[patch.object as usize][patch.face as usize] = pi as u32;
+            }
+        }
+        let mut sol = Solution {
+            frames: scene.frames,
+            objects: Vec::new(),
+            parts,
+            patch_of,
+            stats,
+        };
+        sol.reconstruct(scene, smoothing_angle);
+        sol
+    }
+
+    fn part_for(&self, frame: usize) -> &Part {
+        if self.parts.len() == 1 {
+            &self.parts[0]
+        } else {
+            &self.parts[frame.min(self.parts.len() - 1)]
+        }
+    }
+
+    /// Radiance (RGB) of the leaf under face parameters `uv` of (object, face) at frame index
+    /// `frame`, unclamped, without smoothing. Zero for skipped faces or out-of-range input.
+    #[must_use]
+    pub fn radiance_at(&self, object: usize, face: usize, uv: [f64; 2], frame: usize) -> [f64; 3] {
+        let Some(&patch) = self.patch_of.get(object).and_then(|v| v.get(face)) else {
+            return [0.0; 3];
+        };
+        if patch == u32::MAX || frame >= self.frames.count {
+            return [0.0; 3];
+        }
+        let part = self.part_for(frame);
+        let t = self.frames.time(frame);
+        let h = &part.hierarchy;
+        let leaf = h.leaf_at(
+            h.roots[patch as usize],
+            uv,
+            t,
+            part.transport.clock.duration,
+        );
+        part.transport.eval(h, leaf, t)
+    }
+
+    fn reconstruct(&mut self, scene: &Scene, smoothing_angle: f64) {
+        let cos_limit = smoothing_angle.cos();
+        let nframes = self.frames.count;
+        let mut negatives = 0u64;
+        let mut outputs = Vec::with_capacity(scene.objects.len());
+        for (oi, obj) in scene.objects.iter().enumerate() {
+            let mesh = &obj.mesh;
+            // Corner slots, their face, face-parameter position and vertex.
+            let mut slots: Vec<(usize, [f64; 2], u32)> =
+                Vec::with_capacity(mesh.face_indices.len());
+            let mut offset = 0usize;
+            for (fi, &n) in mesh.face_sizes.iter().enumerate() {
+                for c in 0..n as usize {
+                    let uv = if n == 3 {
+                        TRI_CORNERS[c]
+                    } else {
+                        QUAD_CORNERS[c.min(3)]
+                    };
+                    slots.push((fi, uv, mesh.face_indices[offset + c]));
+                }
+                offset += n as usize;
+            }
+            // Face normals (object space; rigid motions keep the angles between them).
+            let normals: Vec<glam::DVec3> = (0..mesh.face_sizes.len())
+                .map(|fi| {
+                    let p = self.patch_of[oi][fi];
+                    if p == u32::MAX {
+                        glam::DVec3::ZERO
+                    } else {
+                        self.parts[0].transport.patches[p as usize]
+                            .place(&glam::DAffine3::IDENTITY)
+                            .normal
+                    }
+                })
+                .collect();
+            // Neighbour lists: corners at the same vertex with normals within the angle.
+            let mut by_vertex: std::collections::HashMap<u32, Vec<usize>> =
+                std::collections::HashMap::new();
+            for (s, &(_, _, v)) in slots.iter().enumerate() {
+                by_vertex.entry(v).or_default().push(s);
+            }
+            let neighbours: Vec<Vec<usize>> = slots
+                .iter()
+                .enumerate()
+                .map(|(s, &(f, _, v))| {
+                    by_vertex[&v]
+                        .iter()
+                        .copied()
+                        .filter(|&o| {
+                            o == s || normals[slots[o].0].dot(normals[f]) >= cos_limit - 1e-12
+                        })
+                        .collect()
+                })
+                .collect();
+            let this = &*self;
+            let per_frame: Vec<(Vec<f32>, u64)> = (0..nframes)
+                .into_par_iter()
+                .map(|frame| {
+                    let part = this.part_for(frame);
+                    let h = &part.hierarchy;
+                    let t = this.frames.time(frame);
+                    let raw: Vec<([f64; 3], f64)> = slots
+                        .iter()
+                        .map(|&(f, uv, _)| {
+                            let p = this.patch_of[oi][f];
+                            if p == u32::MAX {
+                                return ([0.0; 3], 0.0);
+                            }
+                            let leaf = h.leaf_at(
+                                h.roots[p as usize],
+                                uv,
+                                t,
+                                part.transport.clock.duration,
+                            );
+                            (part.transport.eval(h, leaf, t), h.get(leaf).area)
+                        })
+                        .collect();
+                    let mut out = Vec::with_capacity(slots.len() * 3);
+                    let mut neg = 0u64;
+                    for nb in &neighbours {
+                        let mut acc = [0.0; 3];
+                        let mut w = 0.0;
+                        for &o in nb {
+                            let (v, a) = raw[o];
+                            for c in 0..3 {
+                                acc[c] += a * v[c];
+                            }
+                            w += a;
+                        }
+                        for c in 0..3 {
+                            let v = if w > 0.0 { acc[c] / w } else { 0.0 };
+                            if v < 0.0 {
+                                neg += 1;
+                            }
+                            out.push(v.max(0.0) as f32);
+                        }
+                    }
+                    (out, neg)
+                })
+                .collect();
+            let mut radiance = Vec::with_capacity(nframes * slots.len() * 3);
+            for (v, n) in per_frame {
+                radiance.extend(v);
+                negatives += n;
+            }
+            outputs.push(ObjectOutput {
+                name: obj.name.clone(),
+                corners: slots.len(),
+                radiance,
+            });
+        }
+        self.objects = outputs;
+        self.stats.negative_clamped = negatives;
+    }
+
+    /// The frames solved.
+    #[must_use]
+    pub fn frames(&self) -> FrameRange {
+        self.frames
+    }
+    /// Number of objects.
+    #[must_use]
+    pub fn object_count(&self) -> usize {
+        self.objects.len()
+    }
+    /// Name of object `i`.
+    #[must_use]
+    pub fn object_name(&self, i: usize) -> &str {
+        &self.objects[i].name
+    }
+    /// Number of face corners of object `i`.
+    #[must_use]
+    pub fn corner_count(&self, i: usize) -> usize {
+        self.objects[i].corners
+    }
+    /// Radiance of object `i`: frames × corners × RGB (f32, row-major, clamped at 0).
+    #[must_use]
+    pub fn corner_radiance(&self, i: usize) -> &[f32] {
+        &self.objects[i].radiance
+    }
+    /// Statistics.
+    #[must_use]
+    pub fn stats(&self) -> &Stats {
+        &self.stats
+    }
+    /// All per-object outputs.
+    #[must_use]
+    pub fn objects(&self) -> &[ObjectOutput] {
+        &self.objects
+    }
+
+    /// Write the solution to a folder: `<index>_<name>.npy` per object (float32, frames ×
+    /// corners × 3), `solution.json` (frames, objects, files, statistics).
+    ///
+    /// # Errors
+    /// [`Error::Io`] when a file cannot be written.
+    pub fn write_dir(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let mut files = Vec::new();
+        for (i, o) in self.objects.iter().enumerate() {
+            let file = format!("{i:03}_{}.npy", safe_name(&o.name));
+            write_npy_f32(
+                &dir.join(&file),
+                &[self.frames.count, o.corners, 3],
+                &o.radiance,
+            )?;
+            files.push(serde_json::json!({"name": o.name, "corners": o.corners, "file": file}));
+        }
+        let meta = serde_json::json!({
+            "format": "sthr-solution",
+            "version": 1,
+            "units": "radiance W sr^-1 m^-2, linear RGB",
+            "layout": "float32 [frame, corner, rgb]; corners in face order (Blender loop order)",
+            "frames": {"start": self.frames.start, "count": self.frames.count, "fps": self.frames.fps},
+            "objects": files,
+            "stats": self.stats,
+        });
+        let path = dir.join("solution.json");
+        let text = serde_json::to_string_pretty(&meta).map_err(|e| Error::io(&path, e))?;
+        std::fs::write(&path, text).map_err(|e| Error::io(&path, e))
+    }
+}
+
+/// A file-name-safe version of an object name: letters, digits, `-`, `_` and `.` kept,
+/// everything else `_`; never empty, never `.` or `..`.
+#[must_use]
+pub fn safe_name(name: &str) -> String {
+    let s: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    let s = s.trim_start_matches('.').to_string();
+    if s.is_empty() {
+        "_".into()
+    } else {
+        s
+    }
+}
+
+/// Write a little-endian float32 `.npy` file (format 1.0), atomically (temporary file + rename).
+///
+/// # Errors
+/// [`Error::Io`].
+pub fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
+    let dims: Vec<String> = shape.iter().map(ToString::to_string).collect();
+    let shape_txt = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_txt}, }}");
+    let total = 10 + header.len() + 1;
+    let pad = (64 - total % 64) % 64;
+    header.push_str(&" ".repeat(pad));
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + data.len() * 4);
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    let tmp = path.with_extension("npy.tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    f.write_all(&bytes).map_err(|e| Error::io(&tmp, e))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+}

@@ -1,0 +1,199 @@
+//! Solver settings, their presets and their validation.
+
+use crate::basis::MAX_ORDER;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// Which algorithm solves the animation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Space-time hierarchical radiosity over the whole animation (the seed's method).
+    #[default]
+    SpaceTime,
+    /// The same engine solving each frame alone, as a static problem at its time (the baseline).
+    FrameByFrame,
+}
+
+/// Everything that controls a solve. `Settings::default()` is the "default quality" preset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Settings {
+    /// Space-time or frame-by-frame.
+    pub method: Method,
+    /// Order L of the time basis: 1 (box/Haar), 2 (M2, linear), 3 (quadratic).
+    pub order: usize,
+    /// Refinement threshold ε, relative to the scene's radiance scale (seed §3.4).
+    pub threshold: f64,
+    /// Smallest element area as a fraction of the scene's total area.
+    pub min_area_fraction: f64,
+    /// Links whose predicted radiance stays below this fraction of ε·scale are never refined.
+    pub transfer_cutoff: f64,
+    /// Largest number of refine–gather–push-pull iterations.
+    pub max_iterations: usize,
+    /// Stop when the largest change of radiance in an iteration is below this fraction of the
+    /// radiance scale.
+    pub tolerance: f64,
+    /// Gauss points per side on the receiver for interaction matrices.
+    pub space_points: usize,
+    /// Gauss points in time per interaction (0 = 2L, an even rule whose nodes avoid the midpoint).
+    pub time_points: usize,
+    /// Shadow-ray sample points per side on the emitter for the visibility fraction.
+    pub visibility_points: usize,
+    /// Worker threads (0 = all cores).
+    pub threads: usize,
+    /// Vertices are averaged across faces whose normals are within this angle (radians).
+    pub smoothing_angle: f64,
+    /// Deepest time level (None = the smallest level whose intervals are at most one frame).
+    pub max_time_level: Option<u8>,
+    /// Stop with an error before the solve's estimated memory exceeds this many megabytes.
+    pub memory_budget_mb: Option<f64>,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            method: Method::SpaceTime,
+            order: 2,
+            threshold: 0.05,
+            min_area_fraction: 2e-4,
+            transfer_cutoff: 0.02,
+            max_iterations: 200,
+            tolerance: 1e-4,
+            space_points: 3,
+            time_points: 0,
+            visibility_points: 2,
+            threads: 0,
+            smoothing_angle: 30f64.to_radians(),
+            max_time_level: None,
+            memory_budget_mb: None,
+        }
+    }
+}
+
+impl Settings {
+    /// Quick look: coarse threshold and floors.
+    #[must_use]
+    pub fn preview() -> Self {
+        Settings {
+            threshold: 0.15,
+            min_area_fraction: 1e-3,
+            ..Settings::default()
+        }
+    }
+
+    /// Final quality: fine threshold and floors.
+    #[must_use]
+    pub fn production() -> Self {
+        Settings {
+            threshold: 0.02,
+            min_area_fraction: 5e-5,
+            ..Settings::default()
+        }
+    }
+
+    /// The time Gauss rule size actually used.
+    #[must_use]
+    pub fn time_points_used(&self) -> usize {
+        if self.time_points == 0 {
+            2 * self.order
+        } else {
+            self.time_points
+        }
+    }
+
+    /// Check every value's range.
+    ///
+    /// # Errors
+    /// [`Error::InvalidSettings`] naming the first bad setting.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name: &str, value: String, reason: &str| {
+            Err(Error::InvalidSettings {
+                name: name.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
+        if !(1..=MAX_ORDER).contains(&self.order) {
+            return bad("order", self.order.to_string(), "must be 1, 2 or 3");
+        }
+        if !(self.threshold.is_finite() && self.threshold > 0.0 && self.threshold < 10.0) {
+            return bad(
+                "threshold",
+                self.threshold.to_string(),
+                "must lie in (0, 10)",
+            );
+        }
+        if !(self.min_area_fraction.is_finite()
+            && self.min_area_fraction > 0.0
+            && self.min_area_fraction <= 1.0)
+        {
+            return bad(
+                "min_area_fraction",
+                self.min_area_fraction.to_string(),
+                "must lie in (0, 1]",
+            );
+        }
+        if !(self.transfer_cutoff.is_finite() && (0.0..=1.0).contains(&self.transfer_cutoff)) {
+            return bad(
+                "transfer_cutoff",
+                self.transfer_cutoff.to_string(),
+                "must lie in [0, 1]",
+            );
+        }
+        if self.max_iterations == 0 || self.max_iterations > 100_000 {
+            return bad(
+                "max_iterations",
+                self.max_iterations.to_string(),
+                "must lie in 1..=100000",
+            );
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return bad("tolerance", self.tolerance.to_string(), "must be > 0");
+        }
+        if !(1..=16).contains(&self.space_points) {
+            return bad(
+                "space_points",
+                self.space_points.to_string(),
+                "must lie in 1..=16",
+            );
+        }
+        if self.time_points > 16 {
+            return bad(
+                "time_points",
+                self.time_points.to_string(),
+                "must lie in 0..=16",
+            );
+        }
+        if !(1..=8).contains(&self.visibility_points) {
+            return bad(
+                "visibility_points",
+                self.visibility_points.to_string(),
+                "must lie in 1..=8",
+            );
+        }
+        if self.threads > 1024 {
+            return bad("threads", self.threads.to_string(), "must lie in 0..=1024");
+        }
+        if !(self.smoothing_angle.is_finite()
+            && (0.0..=std::f64::consts::PI).contains(&self.smoothing_angle))
+        {
+            return bad(
+                "smoothing_angle",
+                self.smoothing_angle.to_string(),
+                "must lie in [0, π] radians",
+            );
+        }
+        if let Some(l) = self.max_time_level {
+            if l > 24 {
+                return bad("max_time_level", l.to_string(), "must be at most 24");
+            }
+        }
+        if let Some(m) = self.memory_budget_mb {
+            if !(m.is_finite() && m > 0.0) {
+                return bad("memory_budget_mb", m.to_string(), "must be > 0");
+            }
+        }
+        Ok(())
+    }
+}

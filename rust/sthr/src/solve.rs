@@ -1,0 +1,792 @@
+//! The refine–gather–push-pull loop (seed §3.5), the frame-by-frame baseline, and the entry
+//! point [`solve`].
+//!
+//! 1. Build one root element per input face over the whole animation and link every pair of
+//!    faces that can see each other, and every light to every face.
+//! 2. Refine: the oracle judges every link; refined links are replaced by links between
+//!    children (splitting elements in space or time as a side effect). Oracle evaluations and
+//!    interaction matrices are computed in parallel; splits are applied in link order, so the
+//!    result does not depend on the thread count.
+//! 3. Gather I_k += I_kl·B_l over all links (f64, summed in link order).
+//! 4. Push-pull each face's tree: B = Lₑ + ρ·I at the leaves, pulled up with the two-scale
+//!    matrices.
+//! 5. Repeat 3–4 (re-refining while the radiance still changes by more than ε/2) until the
+//!    largest change is below the tolerance.
+
+use crate::basis::{Interval, Mat, MAX_ORDER};
+use crate::error::{Error, Result};
+use crate::hierarchy::{Children, ElemId, Element, Hierarchy, Rgb, ZERO};
+use crate::oracle::{decide, element_errors, Verdict};
+use crate::output::{Part, Solution};
+use crate::progress::Progress;
+use crate::scene::Scene;
+use crate::settings::{Method, Settings};
+use crate::stats::Stats;
+use crate::transport::{Clock, Transport};
+use rayon::prelude::*;
+use std::sync::atomic::Ordering;
+use std::time::Instant;
+
+/// Where a link's light comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// Another element.
+    Element(ElemId),
+    /// An analytic light (index in the scene).
+    Light(u32),
+}
+
+/// A link from a source to a receiver element.
+#[derive(Debug, Clone)]
+pub struct Link {
+    /// Receiver element.
+    pub receiver: ElemId,
+    /// Emitter.
+    pub source: Source,
+    /// Element source: the L×L interaction matrix; light source: the gathered vector per channel.
+    pub coef: Mat,
+    /// Element source: cached control form factors; light source: the fixed oracle errors.
+    pub control: Vec<f32>,
+    /// Light source: the fixed ‖e‖∞ of the oracle.
+    pub light_err: f64,
+    /// Number of control times stored for a light link.
+    pub n_times: u8,
+}
+
+impl Link {
+    fn new(receiver: ElemId, source: Source) -> Self {
+        Link {
+            receiver,
+            source,
+            coef: [[0.0; MAX_ORDER]; MAX_ORDER],
+            control: Vec::new(),
+            light_err: 0.0,
+            n_times: 0,
+        }
+    }
+}
+
+/// Approximate bytes of one element and one link (for statistics and the memory budget).
+const ELEMENT_BYTES: usize = std::mem::size_of::<Element>();
+fn link_bytes(l: &Link) -> usize {
+    std::mem::size_of::<Link>() + l.control.len() * 4
+}
+
+struct Solver<'a> {
+    tr: Transport,
+    h: Hierarchy,
+    links: Vec<Link>,
+    settings: &'a Settings,
+    progress: &'a Progress,
+    stats: Stats,
+    scale: f64,
+    eps: f64,
+    min_area: f64,
+    rho: Vec<[f64; 3]>,
+    link_mem: usize,
+}
+
+/// Solve a scene: space-time hierarchical radiosity, or the frame-by-frame baseline, as the
+/// settings say. Runs on its own thread pool of `settings.threads` workers.
+///
+/// # Errors
+/// Invalid scene or settings (naming the culprit), [`Error::MemoryBudget`], [`Error::Cancelled`].
+pub fn solve(scene: &Scene, settings: &Settings, progress: &Progress) -> Result<Solution> {
+    settings.validate()?;
+    let report = scene.validate()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(settings.threads)
+        .build()
+        .map_err(|e| Error::InvalidSettings {
+            name: "threads".into(),
+            value: settings.threads.to_string(),
+            reason: e.to_string(),
+        })?;
+    let threads = pool.current_num_threads();
+    pool.install(|| {
+        let start = Instant::now();
+        let fr = scene.frames;
+        let max_level = settings.max_time_level.unwrap_or_else(|| {
+            let mut l = 0u8;
+            while (1usize << l) < fr.count {
+                l += 1;
+            }
+            l
+        });
+        let mut solution = match settings.method {
+            Method::SpaceTime => {
+                let clock = Clock {
+                    duration: fr.duration(),
+                    fps: fr.fps,
+                    fixed: None,
+                    max_level,
+                };
+                let (part, stats) = solve_clock(
+                    scene,
+                    settings,
+                    clock,
+                    settings.order,
+                    progress,
+                    &report.skipped_faces,
+                    (0, 1),
+                )?;
+                let t = Instant::now();
+                progress.set_phase("reconstructing vertex radiance");
+                let mut sol = Solution::new(scene, vec![part], settings.smoothing_angle, stats);
+                sol.stats.output_seconds = t.elapsed().as_secs_f64();
+                sol
+            }
+            Method::FrameByFrame => {
+                let mut parts = Vec::with_capacity(fr.count);
+                let mut total = Stats::default();
+                for f in 0..fr.count {
+                    progress.check()?;
+                    let clock = Clock {
+                        duration: fr.duration(),
+                        fps: fr.fps,
+                        fixed: Some(fr.time(f)),
+                        max_level: 0,
+                    };
+                    let (part, s) = solve_clock(
+                        scene,
+                        settings,
+                        clock,
+                        1,
+                        progress,
+                        &report.skipped_faces,
+                        (f, fr.count),
+                    )?;
+                    accumulate(&mut total, &s);
+                    parts.push(part);
+                }
+                let t = Instant::now();
+                let mut sol = Solution::new(scene, parts, settings.smoothing_angle, total);
+                sol.stats.output_seconds = t.elapsed().as_secs_f64();
+                sol
+            }
+        };
+        let st = &mut solution.stats;
+        st.method = match settings.method {
+            Method::SpaceTime => "space_time".into(),
+            Method::FrameByFrame => "frame_by_frame".into(),
+        };
+        st.order = if settings.method == Method::SpaceTime {
+            settings.order
+        } else {
+            1
+        };
+        st.skipped_faces = report.skipped_faces.len();
+        st.threads = threads;
+        st.total_seconds = start.elapsed().as_secs_f64();
+        st.peak_memory_mb = crate::stats::peak_memory_mb();
+        progress.set(1, 1);
+        progress.set_phase("done");
+        Ok(solution)
+    })
+}
+
+fn accumulate(total: &mut Stats, s: &Stats) {
+    total.elements += s.elements;
+    total.leaves += s.leaves;
+    total.links += s.links;
+    total.light_links += s.light_links;
+    total.shadow_rays += s.shadow_rays;
+    total.interactions += s.interactions;
+    total.oracle_calls += s.oracle_calls;
+    total.space_splits += s.space_splits;
+    total.time_splits += s.time_splits;
+    total.iterations = total.iterations.max(s.iterations);
+    total.converged = if total.iterations == s.iterations && total.elements == s.elements {
+        s.converged
+    } else {
+        total.converged && s.converged
+    };
+    total.refine_seconds += s.refine_seconds;
+    total.gather_seconds += s.gather_seconds;
+    total.push_pull_seconds += s.push_pull_seconds;
+    total.element_bytes = total.element_bytes.max(s.element_bytes);
+    total.link_bytes = total.link_bytes.max(s.link_bytes);
+}
+
+/// One solve on one clock (the whole animation, or one frozen frame).
+fn solve_clock(
+    scene: &Scene,
+    settings: &Settings,
+    clock: Clock,
+    order: usize,
+    progress: &Progress,
+    skipped: &[(usize, usize)],
+    frame_of: (usize, usize),
+) -> Result<(Part, Stats)> {
+    let tr = Transport::new(
+        scene,
+        clock,
+        order,
+        settings.space_points,
+        if order == 1 && clock.fixed.is_some() {
+            1
+        } else {
+            settings.time_points_used()
+        },
+        settings.visibility_points,
+        skipped,
+    );
+    let mut h = Hierarchy::new(order);
+    let mut total_area = 0.0;
+    for (pi, p) in tr.patches.iter().enumerate() {
+        let region = crate::geometry::Region::whole(p.n as usize);
+        let area = tr.region_area(pi as u32, &region, Interval::ROOT);
+        total_area += area;
+        h.add_root(
+            pi as u32,
+            region,
+            area,
+            tr.emission(pi as u32, Interval::ROOT),
+        );
+    }
+    let rho = tr.patches.iter().map(|p| p.rho).collect();
+    let mut s = Solver {
+        tr,
+        h,
+        links: Vec::new(),
+        settings,
+        progress,
+        stats: Stats::default(),
+        scale: 0.0,
+        eps: 0.0,
+        min_area: settings.min_area_fraction * total_area,
+        rho,
+        link_mem: 0,
+    };
+    s.run(frame_of)?;
+    let stats = s.finish_stats();
+    Ok((
+        Part {
+            transport: s.tr,
+            hierarchy: s.h,
+        },
+        stats,
+    ))
+}
+
+impl Solver<'_> {
+    fn phase(&self, text: &str, frame_of: (usize, usize)) {
+        if frame_of.1 > 1 {
+            self.progress
+                .set_phase(format!("frame {}/{}: {text}", frame_of.0 + 1, frame_of.1));
+        } else {
+            self.progress.set_phase(text.to_string());
+        }
+    }
+
+    fn run(&mut self, frame_of: (usize, usize)) -> Result<()> {
+        let t0 = Instant::now();
+        self.phase("linking", frame_of);
+        self.initial_links()?;
+        self.stats.refine_seconds += t0.elapsed().as_secs_f64();
+        if self.scale <= 0.0 {
+            // No light reaches anything: the solution is zero everywhere.
+            self.stats.converged = true;
+            return Ok(());
+        }
+        self.eps = self.settings.threshold * self.scale;
+        let rho_max = self
+            .rho
+            .iter()
+            .flat_map(|r| r.iter().copied())
+            .fold(0.0, f64::max);
+        let expected = if rho_max > 0.0 {
+            (self.settings.tolerance.ln() / rho_max.ln())
+                .ceil()
+                .max(1.0) as usize
+        } else {
+            1
+        };
+        let expected = expected.min(self.settings.max_iterations) + 1;
+        let t = Instant::now();
+        self.phase("refining", frame_of);
+        let mut refined_last = self.refine_pass()?;
+        self.stats.refine_seconds += t.elapsed().as_secs_f64();
+        let mut since = 0.0;
+        for iter in 0..self.settings.max_iterations {
+            self.progress.check()?;
+            let overall = (frame_of.0 * expected + iter.min(expected - 1)) as u64;
+            self.progress
+                .set(overall, (frame_of.1 * expected) as u64 + 1);
+            self.phase(&format!("iteration {}", iter + 1), frame_of);
+            let t = Instant::now();
+            self.gather();
+            self.stats.gather_seconds += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let delta = self.push_pull();
+            self.stats.push_pull_seconds += t.elapsed().as_secs_f64();
+            self.stats.iterations = iter + 1;
+            since += delta;
+            if delta <= self.settings.tolerance * self.scale && !refined_last {
+                self.stats.converged = true;
+                break;
+            }
+            refined_last = false;
+            if since > 0.5 * self.eps {
+                since = 0.0;
+                let t = Instant::now();
+                self.phase(&format!("iteration {}: refining", iter + 1), frame_of);
+                refined_last = self.refine_pass()?;
+                self.stats.refine_seconds += t.elapsed().as_secs_f64();
+            }
+        }
+        Ok(())
+    }
+
+    /// Step 1: roots are already built; link lights and faces, and find the radiance scale.
+    fn initial_links(&mut self) -> Result<()> {
+        let n = self.h.roots.len();
+        let mut links = Vec::new();
+        for li in 0..self.tr.lights.len() {
+            if self.tr.lights[li].dark {
+                continue;
+            }
+            for r in 0..n {
+                links.push(Link::new(self.h.roots[r], Source::Light(li as u32)));
+            }
+        }
+        // Only faces that can ever be bright need to emit: any face reflects, unless black and dark.
+        for k in 0..n {
+            for l in 0..n {
+                let (rk, rl) = (self.h.roots[k], self.h.roots[l]);
+                let pl = &self.tr.patches[self.h.get(rl).patch as usize];
+                let pk = &self.tr.patches[self.h.get(rk).patch as usize];
+                let emitter_dark =
+                    pl.rho.iter().all(|v| *v == 0.0) && pl.emission.iter().all(|v| *v == 0.0);
+                let receiver_black = pk.rho.iter().all(|v| *v == 0.0);
+                if k == l || emitter_dark || receiver_black || self.tr.never_facing(&self.h, rk, rl)
+                {
+                    continue;
+                }
+                links.push(Link::new(rk, Source::Element(rl)));
+            }
+        }
+        self.compute(&mut links);
+        self.check_memory(&links)?;
+        // Radiance scale: the brightest emission, or the brightest direct reflection of a light.
+        let mut scale: f64 = 0.0;
+        for e in &self.h.elements {
+            for ch in 0..3 {
+                scale = scale.max(e.emission[ch][0].abs());
+            }
+        }
+        for p in 0..self.tr.patches.len() {
+            let le = self.tr.patches[p].emission;
+            let obj = &self.tr.objects[self.tr.patches[p].object as usize];
+            let smax = obj.emission_scale.iter().copied().fold(
+                if obj.emission_scale.is_empty() {
+                    1.0
+                } else {
+                    0.0
+                },
+                f64::max,
+            );
+            scale = scale.max(le.iter().copied().fold(0.0, f64::max) * smax);
+        }
+        for l in &links {
+            if let Source::Light(_) = l.source {
+                scale = scale.max(l.light_err_direct());
+            }
+        }
+        self.scale = scale;
+        self.links = links;
+        Ok(())
+    }
+
+    /// Compute transfers of new links in parallel (pure functions of the hierarchy).
+    fn compute(&self, links: &mut [Link]) {
+        let tr = &self.tr;
+        let h = &self.h;
+        links
+            .par_iter_mut()
+            .with_min_len(4)
+            .for_each(|l| match l.source {
+                Source::Element(e) => {
+                    let t = tr.element_transfer(h, l.receiver, e);
+                    l.coef = t.matrix;
+                    l.control = t.control;
+                }
+                Source::Light(li) => {
+                    let t = tr.light_transfer(h, l.receiver, li as usize);
+                    l.coef = t.vector;
+                    l.light_err = t.max_err;
+                    l.n_times = t.n_times as u8;
+                    // Store errors, then the direct maximum in the last slot for the scale.
+                    l.control = t.errors.iter().map(|v| *v as f32).collect();
+                    l.control.push(t.max_direct as f32);
+                }
+            });
+    }
+
+    fn check_memory(&self, new_links: &[Link]) -> Result<()> {
+        if let Some(budget) = self.settings.memory_budget_mb {
+            let bytes = self.h.elements.len() * ELEMENT_BYTES
+                + self.link_mem
+                + new_links.iter().map(link_bytes).sum::<usize>();
+            let mb = bytes as f64 / 1e6;
+            if mb > budget {
+                return Err(Error::MemoryBudget {
+                    budget_mb: budget,
+                    needed_mb: mb,
+                    elements: self.h.elements.len(),
+                    links: self.links.len() + new_links.len(),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The oracle's verdict on a link with the current radiance.
+    fn verdict(&self, l: &Link) -> Verdict {
+        let ek = self.h.get(l.receiver);
+        let rho = self.rho[ek.patch as usize];
+        match l.source {
+            Source::Light(_) => {
+                let nt = usize::from(l.n_times);
+                let errs: Vec<f64> = l.control[..l.control.len() - 1]
+                    .iter()
+                    .map(|v| f64::from(*v))
+                    .collect();
+                let nc = errs.len() / nt.max(1);
+                decide(l.light_err, &errs, nc, nt, self.eps)
+            }
+            Source::Element(e) => {
+                let el = self.h.get(e);
+                let clock = &self.tr.clock;
+                let times = clock.control_times(ek.interval);
+                let s_recv: Vec<f64> = times.iter().map(|t| clock.s(ek.interval, *t)).collect();
+                let s_emit: Vec<f64> = times.iter().map(|t| clock.s(el.interval, *t)).collect();
+                let nc = self.tr.control_points(&ek.region).len();
+                let (max_err, errs, _) = element_errors(
+                    &l.coef,
+                    &el.b,
+                    rho,
+                    self.h.order,
+                    &l.control,
+                    nc,
+                    &s_recv,
+                    &s_emit,
+                );
+                decide(max_err, &errs, nc, times.len(), self.eps)
+            }
+        }
+    }
+
+    /// Step 2: refine until the oracle accepts every link.
+    fn refine_pass(&mut self) -> Result<bool> {
+        let mut pending: Vec<usize> = (0..self.links.len()).collect();
+        let mut changed = false;
+        loop {
+            self.progress.check()?;
+            let verdicts: Vec<Verdict> = {
+                let this = &*self;
+                pending
+                    .par_iter()
+                    .with_min_len(16)
+                    .map(|&i| this.verdict(&this.links[i]))
+                    .collect()
+            };
+            self.stats.oracle_calls += pending.len() as u64;
+            let mut dead = vec![false; self.links.len()];
+            let mut fresh: Vec<Link> = Vec::new();
+            for (&i, v) in pending.iter().zip(&verdicts) {
+                if *v == Verdict::Keep {
+                    continue;
+                }
+                let (recv, src) = (self.links[i].receiver, self.links[i].source);
+                let first = if *v == Verdict::Time {
+                    self.refine_time(recv, src)
+                } else {
+                    self.refine_space(recv, src)
+                };
+                let out = first.or_else(|| {
+                    if *v == Verdict::Time {
+                        self.refine_space(recv, src)
+                    } else {
+                        self.refine_time(recv, src)
+                    }
+                });
+                if let Some(new) = out {
+                    dead[i] = true;
+                    fresh.extend(new.into_iter().map(|(r, s)| Link::new(r, s)));
+                }
+            }
+            if fresh.is_empty() {
+                break;
+            }
+            changed = true;
+            self.compute(&mut fresh);
+            self.check_memory(&fresh)?;
+            let mut idx = 0;
+            self.links.retain(|_| {
+                let keep = !dead[idx];
+                idx += 1;
+                keep
+            });
+            let start = self.links.len();
+            self.links.extend(fresh);
+            self.link_mem = self.links.iter().map(link_bytes).sum();
+            pending = (start..self.links.len()).collect();
+        }
+        Ok(changed)
+    }
+
+    fn split_space(&mut self, e: ElemId) -> [ElemId; 4] {
+        self.stats.space_splits += 1;
+        let patch = self.h.get(e).patch;
+        let iv = self.h.get(e).interval;
+        let tr = &self.tr;
+        self.h.split_space(e, |r| tr.region_area(patch, r, iv))
+    }
+
+    fn split_time(&mut self, e: ElemId) -> [ElemId; 2] {
+        self.stats.time_splits += 1;
+        let patch = self.h.get(e).patch;
+        let tr = &self.tr;
+        self.h.split_time(e, |iv| tr.emission(patch, iv))
+    }
+
+    /// Children of an element for refining a link at it as a receiver; creates them (of `kind`)
+    /// if the element is a leaf and the floors allow.
+    fn receiver_children(&mut self, k: ElemId, time: bool) -> Option<Vec<ElemId>> {
+        match self.h.get(k).children {
+            Children::Space(ids) => Some(ids.to_vec()),
+            Children::Time(ids) => Some(ids.to_vec()),
+            Children::None => {
+                let el = self.h.get(k);
+                if time {
+                    if self.tr.can_split_time(el.interval) {
+                        Some(self.split_time(k).to_vec())
+                    } else {
+                        None
+                    }
+                } else if el.area / 4.0 >= self.min_area {
+                    Some(self.split_space(k).to_vec())
+                } else {
+                    None
+                }
+            }
+        }
+    }
+
+    fn refine_time(&mut self, k: ElemId, src: Source) -> Option<Vec<(ElemId, Source)>> {
+        let tk = self.h.get(k).interval;
+        if let Source::Element(l) = src {
+            let tl = self.h.get(l).interval;
+            if tk != tl {
+                // The emitter is longer: move to its child over T_k (splitting it if needed).
+                let kids = match self.h.get(l).children {
+                    Children::None => self.split_time(l).to_vec(),
+                    Children::Time(ids) => ids.to_vec(),
+                    Children::Space(ids) => {
+                        return Some(ids.iter().map(|&c| (k, Source::Element(c))).collect())
+                    }
+                };
+                let c = kids
+                    .into_iter()
+                    .find(|&c| tk.within(self.h.get(c).interval))?;
+                return Some(vec![(k, Source::Element(c))]);
+            }
+        }
+        let kids = self.receiver_children(k, true)?;
+        Some(kids.into_iter().map(|c| (c, src)).collect())
+    }
+
+    fn refine_space(&mut self, k: ElemId, src: Source) -> Option<Vec<(ElemId, Source)>> {
+        let recv_first = match src {
+            Source::Light(_) => true,
+            Source::Element(l) => self.h.get(k).area >= self.h.get(l).area,
+        };
+        let try_recv = |s: &mut Self| {
+            s.receiver_children(k, false)
+                .map(|kids| kids.into_iter().map(|c| (c, src)).collect::<Vec<_>>())
+        };
+        let try_emit = |s: &mut Self| -> Option<Vec<(ElemId, Source)>> {
+            let Source::Element(l) = src else { return None };
+            let tk = s.h.get(k).interval;
+            let tl = s.h.get(l).interval;
+            let kids: Vec<ElemId> = match s.h.get(l).children {
+                Children::Space(ids) => ids.to_vec(),
+                Children::Time(ids) => {
+                    if tk == tl {
+                        return None;
+                    }
+                    ids.iter()
+                        .copied()
+                        .filter(|&c| tk.within(s.h.get(c).interval))
+                        .collect()
+                }
+                Children::None => {
+                    if s.h.get(l).area / 4.0 >= s.min_area {
+                        s.split_space(l).to_vec()
+                    } else {
+                        return None;
+                    }
+                }
+            };
+            Some(kids.into_iter().map(|c| (k, Source::Element(c))).collect())
+        };
+        if recv_first {
+            try_recv(self).or_else(|| try_emit(self))
+        } else {
+            try_emit(self).or_else(|| try_recv(self))
+        }
+    }
+
+    /// Step 3: I_k = Σ_l I_kl·B_l (and light vectors), summed in link order.
+    fn gather(&mut self) {
+        let order = self.h.order;
+        let h = &self.h;
+        let contrib: Vec<Rgb> = self
+            .links
+            .par_iter()
+            .with_min_len(64)
+            .map(|l| match l.source {
+                Source::Light(_) => l.coef,
+                Source::Element(e) => {
+                    let b = &h.get(e).b;
+                    let mut out = ZERO;
+                    for ch in 0..3 {
+                        for i in 0..order {
+                            out[ch][i] = (0..order).map(|j| l.coef[i][j] * b[ch][j]).sum();
+                        }
+                    }
+                    out
+                }
+            })
+            .collect();
+        for e in &mut self.h.elements {
+            e.gathered = ZERO;
+        }
+        for (l, c) in self.links.iter().zip(contrib) {
+            let g = &mut self.h.elements[l.receiver as usize].gathered;
+            for ch in 0..3 {
+                for i in 0..order {
+                    g[ch][i] += c[ch][i];
+                }
+            }
+        }
+    }
+
+    /// Step 4: push-pull every face's tree; returns the largest change of a radiance coefficient.
+    fn push_pull(&mut self) -> f64 {
+        let h = &self.h;
+        let rho = &self.rho;
+        let updates: Vec<Vec<(ElemId, Rgb)>> = h
+            .roots
+            .par_iter()
+            .map(|&r| {
+                let mut out = Vec::new();
+                h.push_pull(r, &ZERO, rho[h.get(r).patch as usize], &mut out);
+                out
+            })
+            .collect();
+        let order = self.h.order;
+        let mut delta: f64 = 0.0;
+        for u in updates {
+            for (id, b) in u {
+                let e = &mut self.h.elements[id as usize];
+                for ch in 0..3 {
+                    for i in 0..order {
+                        delta = delta.max((b[ch][i] - e.b[ch][i]).abs());
+                    }
+                }
+                e.b = b;
+            }
+        }
+        delta
+    }
+
+    fn finish_stats(&mut self) -> Stats {
+        if std::env::var("STHR_DEBUG").is_ok() {
+            let mut sums = vec![0.0; self.h.elements.len()];
+            for l in &self.links {
+                if let Source::Element(_) = l.source {
+                    sums[l.receiver as usize] += l.coef[0][0];
+                }
+            }
+            let mut mx: f64 = 0.0;
+            let mut mn: f64 = 9.0;
+            for (i, e) in self.h.elements.iter().enumerate() {
+                if e.children != Children::None {
+                    continue;
+                }
+                let mut s = 0.0;
+                let mut id = i as u32;
+                loop {
+                    s += sums[id as usize];
+                    let p = self.h.get(id).parent;
+                    if p == u32::MAX {
+                        break;
+                    }
+                    id = p;
+                }
+                mx = mx.max(s);
+                mn = mn.min(s);
+            }
+            eprintln!("row sums {mn} .. {mx}");
+            for (i, e) in self.h.elements.iter().enumerate() {
+                if e.children != Children::None {
+                    continue;
+                }
+                let mut s = 0.0;
+                let mut id = i as u32;
+                let mut chain = vec![];
+                loop {
+                    s += sums[id as usize];
+                    chain.push(id);
+                    let p = self.h.get(id).parent;
+                    if p == u32::MAX {
+                        break;
+                    }
+                    id = p;
+                }
+                if s > 1.3 {
+                    for c in chain {
+                        for l in &self.links {
+                            if l.receiver == c {
+                                if let Source::Element(em) = l.source {
+                                    let x = self.h.get(em);
+                                    eprintln!(
+                                        "recv {c} patch {} <- elem {em} patch {} {:?} F {}",
+                                        self.h.get(c).patch,
+                                        x.patch,
+                                        x.region,
+                                        l.coef[0][0]
+                                    );
+                                }
+                            }
+                        }
+                    }
+                    break;
+                }
+            }
+        }
+        let mut s = std::mem::take(&mut self.stats);
+        s.elements = self.h.elements.len();
+        s.leaves = self.h.leaf_count();
+        s.light_links = self
+            .links
+            .iter()
+            .filter(|l| matches!(l.source, Source::Light(_)))
+            .count();
+        s.links = self.links.len() - s.light_links;
+        s.shadow_rays = self.tr.rays.load(Ordering::Relaxed);
+        s.interactions = self.tr.interactions.load(Ordering::Relaxed);
+        s.element_bytes = (self.h.elements.len() * ELEMENT_BYTES) as u64;
+        s.link_bytes = self.links.iter().map(link_bytes).sum::<usize>() as u64;
+        s
+    }
+}
+
+impl Link {
+    /// Light links keep their largest direct reflected radiance in the last control slot.
+    fn light_err_direct(&self) -> f64 {
+        self.control.last().map_or(0.0, |v| f64::from(*v))
+    }
+}

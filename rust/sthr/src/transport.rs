@@ -1,0 +1,833 @@
+//! Light transport between space-time elements: the radiosity kernel, interaction matrices
+//! (seed eq. 6), light-to-surface transfers, and the values the oracle compares (seed §3.4).
+//!
+//! The kernel is k(p, q, t) = cosθ_p cosθ_q V(p, q, t) / (π r²), so that with radiance
+//! L = Lₑ + ρ·I the gathered quantity is I(p, t) = ∫ L(q, t) k(p, q, t) dq. The inner (emitter)
+//! integral is Lambert's analytic point-to-polygon form factor times a visibility fraction from
+//! shadow rays (notes/theory.md §1.6, §7.1); the outer integrals are Gauss rules on the receiver
+//! and in time. For a receiver element k and emitter l:
+//!
+//! I_kl[i][j] = 1/(|P_k| |T_k|) ∫_{T_k∩T_l} Φ_k^i(t) Φ_l^j(t) ∫_{P_k} ∫_{P_l} k dq dp dt.
+
+use crate::basis::{phi, Coeffs, Interval, Mat, MAX_ORDER};
+use crate::geometry::{point_to_polygon, Patch, PlacedFace, Region};
+use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
+use crate::motion::RigidMotion;
+use crate::quadrature::{gauss_legendre, square_rule, triangle_rule, Rule1, Rule2};
+use crate::scene::{LightKind, Scene};
+use crate::visibility::{SceneVisibility, Visibility, VisibilityAt};
+use glam::DVec3;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Control times per interval used by the oracle: {0, ¼, ½, ¾, 1}·|T| + α (theory §3.2): they
+/// include both ends and avoid the nodes of the even Gauss rules used for the matrices.
+pub const CONTROL_TIMES: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
+
+/// The time axis of a solve: the animation [0, duration), or one frozen instant (baseline).
+#[derive(Debug, Clone, Copy)]
+pub struct Clock {
+    /// Length of the animation (seconds).
+    pub duration: f64,
+    /// Frames per second.
+    pub fps: f64,
+    /// Frozen time for a frame-by-frame solve.
+    pub fixed: Option<f64>,
+    /// Deepest dyadic level.
+    pub max_level: u8,
+}
+
+impl Clock {
+    /// [α, β) of an interval.
+    #[must_use]
+    pub fn bounds(&self, iv: Interval) -> (f64, f64) {
+        iv.bounds(self.duration)
+    }
+    /// Normalised position s ∈ [0, 1] of t in the interval.
+    #[must_use]
+    pub fn s(&self, iv: Interval, t: f64) -> f64 {
+        if self.fixed.is_some() {
+            return 0.5;
+        }
+        let (a, b) = self.bounds(iv);
+        (t - a) / (b - a)
+    }
+    /// Gauss nodes in time over `iv`, weights summing to 1.
+    #[must_use]
+    pub fn nodes(&self, iv: Interval, rule: &Rule1) -> Vec<(f64, f64)> {
+        if let Some(t) = self.fixed {
+            return vec![(t, 1.0)];
+        }
+        let (a, b) = self.bounds(iv);
+        rule.nodes
+            .iter()
+            .zip(&rule.weights)
+            .map(|(s, w)| (a + s * (b - a), *w))
+            .collect()
+    }
+    /// Oracle control times over `iv`.
+    #[must_use]
+    pub fn control_times(&self, iv: Interval) -> Vec<f64> {
+        if let Some(t) = self.fixed {
+            return vec![t];
+        }
+        let (a, b) = self.bounds(iv);
+        CONTROL_TIMES.iter().map(|s| a + s * (b - a)).collect()
+    }
+    /// Middle of an interval.
+    #[must_use]
+    pub fn mid(&self, iv: Interval) -> f64 {
+        if let Some(t) = self.fixed {
+            return t;
+        }
+        let (a, b) = self.bounds(iv);
+        0.5 * (a + b)
+    }
+}
+
+/// A light with its tracks, evaluated at any t by linear interpolation between frames.
+#[derive(Debug, Clone)]
+pub struct LightTrack {
+    kind: LightKind,
+    position: Vec<DVec3>,
+    direction: Vec<DVec3>,
+    /// colour × intensity per frame.
+    rgb: Vec<[f64; 3]>,
+    cone_cos: f64,
+    smooth: f64,
+    /// True when nothing about the light changes over time.
+    pub constant: bool,
+    /// True when the light never emits.
+    pub dark: bool,
+}
+
+fn lerp_track<T: Copy>(v: &[T], t: f64, fps: f64, f: impl Fn(T, T, f64) -> T) -> Option<T> {
+    match v.len() {
+        0 => None,
+        1 => Some(v[0]),
+        n => {
+            let u = (t * fps).max(0.0);
+            let i = (u.floor() as usize).min(n - 2);
+            let s = (u - i as f64).min(1.0);
+            Some(f(v[i], v[i + 1], s))
+        }
+    }
+}
+
+impl LightTrack {
+    fn new(l: &crate::scene::Light) -> Self {
+        let n = l.color.len().max(l.intensity.len());
+        let rgb: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let c = crate::scene::track(&l.color, i).unwrap_or([1.0; 3]);
+                let s = crate::scene::track(&l.intensity, i).unwrap_or(0.0);
+                [c[0] * s, c[1] * s, c[2] * s]
+            })
+            .collect();
+        let dir: Vec<DVec3> = l
+            .direction
+            .iter()
+            .map(|d| DVec3::from_array(*d).normalize())
+            .collect();
+        let pos: Vec<DVec3> = l.position.iter().map(|p| DVec3::from_array(*p)).collect();
+        let all_same = |v: &[DVec3]| v.windows(2).all(|w| w[0] == w[1]);
+        let (cone_cos, smooth) = match l.kind {
+            LightKind::Spot { cone_angle, blend } => {
+                let c = (cone_angle / 2.0).cos();
+                (c, (1.0 - c) * blend)
+            }
+            _ => (-1.0, 0.0),
+        };
+        LightTrack {
+            kind: l.kind,
+            constant: all_same(&pos) && all_same(&dir) && rgb.windows(2).all(|w| w[0] == w[1]),
+            dark: rgb.iter().all(|c| c.iter().all(|v| *v <= 0.0)),
+            position: pos,
+            direction: dir,
+            rgb,
+            cone_cos,
+            smooth,
+        }
+    }
+
+    /// Irradiance over π (the radiosity-kernel "gathered" value, per channel) at x with normal n,
+    /// without visibility, and the point a shadow ray must reach.
+    ///
+    /// Point: E = I cosθ / r²; spot: the same times Blender's cone mask
+    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ.
+    fn gathered_at(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        t: f64,
+        fps: f64,
+        far: f64,
+    ) -> Option<([f64; 3], DVec3)> {
+        let rgb = lerp_track(&self.rgb, t, fps, |a, b, s| {
+            [
+                a[0] + s * (b[0] - a[0]),
+                a[1] + s * (b[1] - a[1]),
+                a[2] + s * (b[2] - a[2]),
+            ]
+        })?;
+        let (factor, target) = match self.kind {
+            LightKind::Sun => {
+                let d = lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize())?;
+                let c = n.dot(-d);
+                if c <= 0.0 {
+                    return None;
+                }
+                (c, x - d * far)
+            }
+            LightKind::Point | LightKind::Spot { .. } => {
+                let p = lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s))?;
+                let d = p - x;
+                let r2 = d.length_squared();
+                if r2 <= 0.0 {
+                    return None;
+                }
+                let r = r2.sqrt();
+                let c = n.dot(d) / r;
+                if c <= 0.0 {
+                    return None;
+                }
+                let mut f = c / r2;
+                if let LightKind::Spot { .. } = self.kind {
+                    let dir =
+                        lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize())?;
+                    let ca = dir.dot(-d / r);
+                    if ca <= self.cone_cos {
+                        return None;
+                    }
+                    if self.smooth > 0.0 {
+                        let u = ((ca - self.cone_cos) / self.smooth).min(1.0);
+                        f *= u * u * (3.0 - 2.0 * u);
+                    }
+                }
+                (f, p)
+            }
+        };
+        let k = factor / std::f64::consts::PI;
+        Some(([rgb[0] * k, rgb[1] * k, rgb[2] * k], target))
+    }
+}
+
+/// Per-object data needed by the kernels.
+#[derive(Debug, Clone)]
+pub struct ObjectInfo {
+    /// Motion index.
+    pub motion: u32,
+    /// Emission multiplier per frame (empty = 1).
+    pub emission_scale: Vec<f64>,
+    /// Object-space bounds.
+    pub lo: DVec3,
+    /// Object-space bounds.
+    pub hi: DVec3,
+}
+
+/// Everything the kernels need, shared read-only by the worker threads.
+pub struct Transport {
+    /// Input faces.
+    pub patches: Vec<Patch>,
+    /// Distinct rigid motions (index 0 may be static).
+    pub motions: Vec<RigidMotion>,
+    /// Objects.
+    pub objects: Vec<ObjectInfo>,
+    /// Lights.
+    pub lights: Vec<LightTrack>,
+    /// Shadow rays.
+    pub visibility: SceneVisibility,
+    /// Time axis.
+    pub clock: Clock,
+    /// Order L.
+    pub order: usize,
+    tri_rule: Rule2,
+    quad_rule: Rule2,
+    tri_vis: Rule2,
+    quad_vis: Rule2,
+    tri_control: Vec<[f64; 2]>,
+    quad_control: Vec<[f64; 2]>,
+    time_rule: Rule1,
+    far: f64,
+    /// Swept world boxes of the moving objects: per object, per level, per index.
+    swept: Vec<Option<Vec<Vec<(DVec3, DVec3)>>>>,
+    /// Shadow rays cast.
+    pub rays: AtomicU64,
+    /// Interaction matrices computed.
+    pub interactions: AtomicU64,
+}
+
+/// A computed element-to-element link.
+#[derive(Debug, Clone)]
+pub struct ElementTransfer {
+    /// Interaction matrix I_kl (rows: receiver basis, columns: emitter basis).
+    pub matrix: Mat,
+    /// Point-to-element form factors F(x_c, τ_m) at the oracle's control points and times
+    /// (control point major); one time only when the kernel is constant in time.
+    pub control: Vec<f32>,
+    /// Whether the kernel is constant over the receiver's interval.
+    pub constant: bool,
+}
+
+/// A computed light-to-element link.
+#[derive(Debug, Clone)]
+pub struct LightTransfer {
+    /// Gathered coefficients per channel.
+    pub vector: Rgb,
+    /// Largest error ‖e‖∞ of the oracle; fixed, since a light's output never changes.
+    pub max_err: f64,
+    /// Channel-summed errors at control points × times.
+    pub errors: Vec<f64>,
+    /// Number of control times used.
+    pub n_times: usize,
+    /// Largest direct reflected radiance seen at the control points (for the radiance scale).
+    pub max_direct: f64,
+}
+
+impl Transport {
+    /// Build from a validated scene.
+    #[must_use]
+    pub fn new(
+        scene: &Scene,
+        clock: Clock,
+        order: usize,
+        space_points: usize,
+        time_points: usize,
+        visibility_points: usize,
+        skipped: &[(usize, usize)],
+    ) -> Self {
+        let fps = scene.frames.fps;
+        let mut motions: Vec<RigidMotion> = Vec::new();
+        let mut objects = Vec::new();
+        let mut patches = Vec::new();
+        let skipped: std::collections::HashSet<(usize, usize)> = skipped.iter().copied().collect();
+        let mut all_lo = DVec3::splat(f64::INFINITY);
+        let mut all_hi = DVec3::splat(f64::NEG_INFINITY);
+        for (oi, obj) in scene.objects.iter().enumerate() {
+            let m = RigidMotion::from_matrices(&obj.world_from_object, fps);
+            let mi = motions
+                .iter()
+                .position(|x| x.same_as(&m))
+                .unwrap_or_else(|| {
+                    motions.push(m);
+                    motions.len() - 1
+                });
+            let mut lo = DVec3::splat(f64::INFINITY);
+            let mut hi = DVec3::splat(f64::NEG_INFINITY);
+            let mut offset = 0usize;
+            for (fi, &n) in obj.mesh.face_sizes.iter().enumerate() {
+                let idx = &obj.mesh.face_indices[offset..offset + n as usize];
+                offset += n as usize;
+                let mut corners = [DVec3::ZERO; 4];
+                for (c, &vi) in idx.iter().enumerate() {
+                    corners[c] = DVec3::from_array(obj.mesh.positions[vi as usize]);
+                    lo = lo.min(corners[c]);
+                    hi = hi.max(corners[c]);
+                }
+                if skipped.contains(&(oi, fi)) {
+                    continue;
+                }
+                patches.push(Patch {
+                    object: oi as u32,
+                    face: fi as u32,
+                    motion: mi as u32,
+                    corners,
+                    n: n as u8,
+                    rho: obj.reflectance[fi],
+                    emission: obj.emission[fi],
+                });
+            }
+            if lo.x.is_finite() {
+                let (a, b) = motions[mi].bounds_over(lo, hi, 0.0, clock.duration);
+                all_lo = all_lo.min(a);
+                all_hi = all_hi.max(b);
+            }
+            objects.push(ObjectInfo {
+                motion: mi as u32,
+                emission_scale: obj.emission_scale.clone(),
+                lo,
+                hi,
+            });
+        }
+        let far = 4.0 * (all_hi - all_lo).length().max(1.0);
+        let visibility = SceneVisibility::new(&patches, motions.clone(), scene.objects.len());
+        // Swept boxes per dyadic interval for moving objects (bottom-up unions).
+        let swept = objects
+            .iter()
+            .map(|o| {
+                let m = &motions[o.motion as usize];
+                if m.is_static() || clock.fixed.is_some() || !o.lo.x.is_finite() {
+                    return None;
+                }
+                let top = clock.max_level as usize;
+                let mut levels: Vec<Vec<(DVec3, DVec3)>> = vec![Vec::new(); top + 1];
+                levels[top] = (0..(1u32 << top))
+                    .map(|i| {
+                        let (a, b) = Interval {
+                            level: top as u8,
+                            index: i,
+                        }
+                        .bounds(clock.duration);
+                        m.bounds_over(o.lo, o.hi, a, b)
+                    })
+                    .collect();
+                for l in (0..top).rev() {
+                    levels[l] = (0..(1usize << l))
+                        .map(|i| {
+                            let (a, b) = (levels[l + 1][2 * i], levels[l + 1][2 * i + 1]);
+                            (a.0.min(b.0), a.1.max(b.1))
+                        })
+                        .collect();
+                }
+                Some(levels)
+            })
+            .collect();
+        let ctrl = |k: usize| -> Vec<f64> {
+            (0..k)
+                .map(|i| 0.02 + 0.96 * i as f64 / (k - 1) as f64)
+                .collect()
+        };
+        let g = ctrl(3);
+        let quad_control = g
+            .iter()
+            .flat_map(|&a| g.iter().map(move |&b| [a, b]))
+            .collect();
+        // Triangle: inset corners, edge midpoints and the centroid.
+        let e = 0.02;
+        let tri_control = vec![
+            [e, e],
+            [1.0 - 3.0 * e, e],
+            [e, 1.0 - 3.0 * e],
+            [0.5, e],
+            [0.5 - e, 0.5 - e],
+            [e, 0.5],
+            [1.0 / 3.0, 1.0 / 3.0],
+        ];
+        Transport {
+            lights: scene.lights.iter().map(LightTrack::new).collect(),
+            patches,
+            motions,
+            objects,
+            visibility,
+            clock,
+            order,
+            tri_rule: triangle_rule(space_points),
+            quad_rule: square_rule(space_points),
+            tri_vis: triangle_rule(visibility_points),
+            quad_vis: square_rule(visibility_points),
+            tri_control,
+            quad_control,
+            time_rule: gauss_legendre(time_points.max(1)),
+            far,
+            swept,
+            rays: AtomicU64::new(0),
+            interactions: AtomicU64::new(0),
+        }
+    }
+
+    /// The face of `patch` placed at time t.
+    #[must_use]
+    pub fn place(&self, patch: u32, t: f64) -> PlacedFace {
+        let p = &self.patches[patch as usize];
+        p.place(&self.motions[p.motion as usize].at(t))
+    }
+
+    fn rule(&self, region: &Region) -> &Rule2 {
+        if region.is_tri() {
+            &self.tri_rule
+        } else {
+            &self.quad_rule
+        }
+    }
+
+    fn vis_rule(&self, region: &Region) -> &Rule2 {
+        if region.is_tri() {
+            &self.tri_vis
+        } else {
+            &self.quad_vis
+        }
+    }
+
+    /// Oracle control points of a region, in its local coordinates.
+    #[must_use]
+    pub fn control_points(&self, region: &Region) -> &[[f64; 2]] {
+        if region.is_tri() {
+            &self.tri_control
+        } else {
+            &self.quad_control
+        }
+    }
+
+    /// Emission coefficients of patch `patch` over `iv`: Lₑ · (projection of the object's
+    /// emission scale, piecewise linear between frames, computed exactly by 2-point Gauss on
+    /// each frame segment: the integrand has degree ≤ L ≤ 3).
+    #[must_use]
+    pub fn emission(&self, patch: u32, iv: Interval) -> Rgb {
+        let p = &self.patches[patch as usize];
+        if p.emission.iter().all(|v| *v == 0.0) {
+            return ZERO;
+        }
+        let scale = &self.objects[p.object as usize].emission_scale;
+        let fps = self.clock.fps;
+        let mut c: Coeffs = [0.0; MAX_ORDER];
+        if let Some(t) = self.clock.fixed {
+            c[0] = lerp_track(scale, t, fps, |a, b, s| a + s * (b - a)).unwrap_or(1.0);
+        } else if scale.len() <= 1 {
+            c[0] = scale.first().copied().unwrap_or(1.0);
+        } else {
+            let (a, b) = self.clock.bounds(iv);
+            let g = gauss_legendre(2);
+            let mut t0 = a;
+            while t0 < b {
+                let t1 = (((t0 * fps).floor() + 1.0) / fps).min(b);
+                for (s, w) in g.nodes.iter().zip(&g.weights) {
+                    let t = t0 + s * (t1 - t0);
+                    let v = lerp_track(scale, t, fps, |x, y, s| x + s * (y - x)).unwrap_or(1.0);
+                    for i in 0..self.order {
+                        c[i] += w * (t1 - t0) / (b - a) * v * phi(i, self.clock.s(iv, t));
+                    }
+                }
+                if t1 <= t0 {
+                    break;
+                }
+                t0 = t1;
+            }
+        }
+        let mut out = ZERO;
+        for ch in 0..3 {
+            for i in 0..self.order {
+                out[ch][i] = p.emission[ch] * c[i];
+            }
+        }
+        out
+    }
+
+    fn boxes_meet(a: (DVec3, DVec3), b: (DVec3, DVec3)) -> bool {
+        a.0.cmple(b.1).all() && b.0.cmple(a.1).all()
+    }
+
+    /// Swept world box of an element over an interval.
+    fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
+        let el = h.get(e);
+        let p = &self.patches[el.patch as usize];
+        let local = p.place(&glam::DAffine3::IDENTITY);
+        let (poly, n) = local.polygon(&el.region);
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &poly[..n] {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let (a, b) = self.clock.bounds(iv);
+        self.motions[p.motion as usize].bounds_over(lo, hi, a, b)
+    }
+
+    /// Whether some object moving differently from `motion` may enter `bbox` during `iv`.
+    fn moving_occluder_meets(
+        &self,
+        bbox: (DVec3, DVec3),
+        motion: Option<u32>,
+        iv: Interval,
+    ) -> bool {
+        self.objects.iter().enumerate().any(|(oi, o)| {
+            if Some(o.motion) == motion {
+                return false;
+            }
+            match &self.swept[oi] {
+                None => false,
+                Some(levels) => {
+                    let lvl = (iv.level as usize).min(levels.len() - 1);
+                    let idx = (iv.index >> (iv.level as usize - lvl)) as usize;
+                    Self::boxes_meet(levels[lvl][idx], bbox)
+                }
+            }
+        })
+    }
+
+    /// DESIGN.md §5: a link whose two ends move together (or are both static) and whose shaft
+    /// no other motion can enter during the interval has a time-constant kernel.
+    fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, iv: Interval) -> bool {
+        if self.clock.fixed.is_some() {
+            return true;
+        }
+        let (mk, ml) = (
+            self.patches[h.get(k).patch as usize].motion,
+            self.patches[h.get(l).patch as usize].motion,
+        );
+        if mk != ml {
+            return false;
+        }
+        let (a, b) = (self.element_box(h, k, iv), self.element_box(h, l, iv));
+        let bbox = (a.0.min(b.0), a.1.max(b.1));
+        !self.moving_occluder_meets(bbox, Some(mk), iv)
+    }
+
+    /// Whether the two elements can never exchange light: they move together and one lies
+    /// entirely behind the other's plane (or they are coplanar).
+    #[must_use]
+    pub fn never_facing(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> bool {
+        let (pk, pl) = (h.get(k).patch, h.get(l).patch);
+        if pk == pl {
+            return true;
+        }
+        if self.patches[pk as usize].motion != self.patches[pl as usize].motion {
+            return false;
+        }
+        let t = self.clock.mid(Interval::ROOT);
+        let (fk, fl) = (self.place(pk, t), self.place(pl, t));
+        let behind = |f: &PlacedFace, g: &PlacedFace| {
+            let scale = (g.p[1] - g.p[0]).length().max((f.p[1] - f.p[0]).length());
+            (0..g.n as usize).all(|i| f.normal.dot(g.p[i] - f.p[0]) <= 1e-9 * scale)
+        };
+        behind(&fk, &fl) || behind(&fl, &fk)
+    }
+
+    /// Point-to-element form factor with visibility: F_{dx→P_l} · (fraction of shadow rays from x
+    /// to the emitter's sample points that are unblocked).
+    fn point_to_element(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv_patch: u32,
+        emitter: &PlacedFace,
+        region: &Region,
+        emit_patch: u32,
+        vis: &dyn VisibilityAt,
+    ) -> f64 {
+        let (poly, count) = emitter.polygon(region);
+        let f = point_to_polygon(x, n, &poly[..count], emitter.normal, false);
+        if f <= 0.0 {
+            return 0.0;
+        }
+        let rule = self.vis_rule(region);
+        let (rp, ep) = (
+            &self.patches[recv_patch as usize],
+            &self.patches[emit_patch as usize],
+        );
+        let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
+        let mut seen = 0.0;
+        for (y, w) in emitter.sample_points(region, rule) {
+            if vis.visible(x, y, ignore) {
+                seen += w;
+            }
+        }
+        self.rays
+            .fetch_add(rule.points.len() as u64, Ordering::Relaxed);
+        f * seen
+    }
+
+    /// Mean over the receiver region of the point-to-element form factor at time t:
+    /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp.
+    fn mean_form_factor(&self, h: &Hierarchy, k: ElemId, l: ElemId, t: f64) -> f64 {
+        let (ek, el) = (h.get(k), h.get(l));
+        let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
+        let vis = self.visibility.at(t);
+        let mut g = 0.0;
+        for (x, w) in fk.sample_points(&ek.region, self.rule(&ek.region)) {
+            g += w * self.point_to_element(
+                x,
+                fk.normal,
+                ek.patch,
+                &fl,
+                &el.region,
+                el.patch,
+                vis.as_ref(),
+            );
+        }
+        g
+    }
+
+    /// The interaction matrix of seed eq. 6 and the oracle's control values for receiver k and
+    /// emitter l. Time integration runs over T_k ∩ T_l with the settings' Gauss rule, so
+    /// reciprocity A_k|T_k| I_kl = A_l|T_l| I_lkᵀ holds for any nested pair.
+    #[must_use]
+    pub fn element_transfer(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> ElementTransfer {
+        self.interactions.fetch_add(1, Ordering::Relaxed);
+        let (ek, el) = (h.get(k), h.get(l));
+        let Some(dom) = ek.interval.intersect(el.interval) else {
+            return ElementTransfer {
+                matrix: [[0.0; MAX_ORDER]; MAX_ORDER],
+                control: Vec::new(),
+                constant: true,
+            };
+        };
+        let share = if self.clock.fixed.is_some() {
+            1.0
+        } else {
+            0.5f64.powi(i32::from(dom.level) - i32::from(ek.interval.level))
+        };
+        let constant = self.kernel_constant(h, k, l, dom);
+        let g_const = if constant {
+            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom)))
+        } else {
+            None
+        };
+        let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
+        for (t, w) in self.clock.nodes(dom, &self.time_rule) {
+            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t));
+            if g == 0.0 {
+                continue;
+            }
+            let (sk, sl) = (self.clock.s(ek.interval, t), self.clock.s(el.interval, t));
+            for i in 0..self.order {
+                for j in 0..self.order {
+                    m[i][j] += share * w * phi(i, sk) * phi(j, sl) * g;
+                }
+            }
+        }
+        // Oracle control values on the receiver's interval.
+        let times = if constant {
+            vec![self.clock.mid(ek.interval)]
+        } else {
+            self.clock.control_times(ek.interval)
+        };
+        let pts = self.control_points(&ek.region);
+        let mut control = vec![0f32; pts.len() * times.len()];
+        for (m_i, &t) in times.iter().enumerate() {
+            let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
+            let vis = self.visibility.at(t);
+            for (c, ab) in pts.iter().enumerate() {
+                let x = fk.point(ek.region.to_face(ab[0], ab[1]));
+                control[c * times.len() + m_i] = self.point_to_element(
+                    x,
+                    fk.normal,
+                    ek.patch,
+                    &fl,
+                    &el.region,
+                    el.patch,
+                    vis.as_ref(),
+                ) as f32;
+            }
+        }
+        ElementTransfer {
+            matrix: m,
+            control,
+            constant,
+        }
+    }
+
+    /// Direct gathered value from light `li` at x (normal n) and time t, with visibility.
+    fn light_at(
+        &self,
+        li: usize,
+        x: DVec3,
+        n: DVec3,
+        t: f64,
+        recv: (u32, u32),
+        vis: &dyn VisibilityAt,
+    ) -> [f64; 3] {
+        let Some((v, target)) = self.lights[li].gathered_at(x, n, t, self.clock.fps, self.far)
+        else {
+            return [0.0; 3];
+        };
+        self.rays.fetch_add(1, Ordering::Relaxed);
+        if vis.visible(x, target, [recv, recv]) {
+            v
+        } else {
+            [0.0; 3]
+        }
+    }
+
+    /// Light-to-element transfer: v_c^i = (1/(|P_k||T_k|)) ∫_{T_k} Φᵢ ∫_{P_k} E_c(p, t)/π · V dp dt,
+    /// and the oracle's verdict on it (the light's output never changes, so it is final).
+    #[must_use]
+    pub fn light_transfer(&self, h: &Hierarchy, k: ElemId, li: usize) -> LightTransfer {
+        self.interactions.fetch_add(1, Ordering::Relaxed);
+        let ek = h.get(k);
+        let p = &self.patches[ek.patch as usize];
+        let recv = (p.object, p.face);
+        let static_recv = self.motions[p.motion as usize].is_static();
+        let constant = self.clock.fixed.is_some()
+            || (self.lights[li].constant
+                && static_recv
+                && !self
+                    .objects
+                    .iter()
+                    .any(|o| !self.motions[o.motion as usize].is_static()));
+        let eval_mean = |t: f64| -> [f64; 3] {
+            let f = self.place(ek.patch, t);
+            let vis = self.visibility.at(t);
+            let mut acc = [0.0; 3];
+            for (x, w) in f.sample_points(&ek.region, self.rule(&ek.region)) {
+                let v = self.light_at(li, x, f.normal, t, recv, vis.as_ref());
+                for c in 0..3 {
+                    acc[c] += w * v[c];
+                }
+            }
+            acc
+        };
+        let mut vector = ZERO;
+        let const_val = if constant {
+            Some(eval_mean(self.clock.mid(ek.interval)))
+        } else {
+            None
+        };
+        for (t, w) in self.clock.nodes(ek.interval, &self.time_rule) {
+            let v = const_val.unwrap_or_else(|| eval_mean(t));
+            let s = self.clock.s(ek.interval, t);
+            for c in 0..3 {
+                for i in 0..self.order {
+                    vector[c][i] += w * phi(i, s) * v[c];
+                }
+            }
+        }
+        // Oracle: predicted against direct at control points and times.
+        let times = if constant {
+            vec![self.clock.mid(ek.interval)]
+        } else {
+            self.clock.control_times(ek.interval)
+        };
+        let pts = self.control_points(&ek.region);
+        let mut err = vec![0.0; pts.len() * times.len()];
+        let mut max_direct: f64 = 0.0;
+        let mut max_err: f64 = 0.0;
+        for (m_i, &t) in times.iter().enumerate() {
+            let f = self.place(ek.patch, t);
+            let vis = self.visibility.at(t);
+            let s = self.clock.s(ek.interval, t);
+            for (c, ab) in pts.iter().enumerate() {
+                let x = f.point(ek.region.to_face(ab[0], ab[1]));
+                let d = self.light_at(li, x, f.normal, t, recv, vis.as_ref());
+                let mut e_sum = 0.0;
+                for ch in 0..3 {
+                    let pred: f64 = (0..self.order).map(|i| vector[ch][i] * phi(i, s)).sum();
+                    let e = p.rho[ch] * (pred - d[ch]);
+                    e_sum += e;
+                    max_err = max_err.max(e.abs());
+                    max_direct = max_direct.max(p.rho[ch] * d[ch]);
+                }
+                err[c * times.len() + m_i] = e_sum;
+            }
+        }
+        LightTransfer {
+            vector,
+            max_err,
+            errors: err,
+            n_times: times.len(),
+            max_direct,
+        }
+    }
+
+    /// Whether an interval can still be halved.
+    #[must_use]
+    pub fn can_split_time(&self, iv: Interval) -> bool {
+        self.clock.fixed.is_none() && iv.level < self.clock.max_level
+    }
+
+    /// Evaluate the coefficients of an element at time t (per channel).
+    #[must_use]
+    pub fn eval(&self, h: &Hierarchy, e: ElemId, t: f64) -> [f64; 3] {
+        let el = h.get(e);
+        let s = self.clock.s(el.interval, t);
+        let mut out = [0.0; 3];
+        for ch in 0..3 {
+            out[ch] = (0..self.order).map(|i| el.b[ch][i] * phi(i, s)).sum();
+        }
+        out
+    }
+
+    /// Area of a region of a patch at the middle of an interval.
+    #[must_use]
+    pub fn region_area(&self, patch: u32, region: &Region, iv: Interval) -> f64 {
+        self.place(patch, self.clock.mid(iv)).region_area(region)
+    }
+}
