@@ -51,6 +51,14 @@ class STHR_PT_bake(bpy.types.Panel):
         row.operator("sthr.clear_bake", icon="X")
         row.prop(props, "display_radiosity", toggle=True, icon="SHADING_RENDERED")
 
+        from .blender import bake_back
+
+        baked = bake_back.baked_objects()
+        if baked:
+            rec = baked[0][bake_back.RECORD]
+            start, count = rec.get("frame_start", 0), rec.get("frame_count", 0)
+            layout.label(text=f"Baked: {len(baked)} objects, frames {start}–{start + count - 1}", icon="INFO")
+
 
 classes = (STHR_PT_bake,)
 
