@@ -52,6 +52,18 @@ def test_extension_installs_and_registers(packages: dict[str, Path], tmp_path: P
         if {HAS_WHEEL!r}:
             import sthr
             print("sthr from", sthr.__file__)
+            # Bake the startup cube through the installed extension (emission: L = Le/(1-rho) locally).
+            for ob in list(bpy.data.objects):
+                if ob.type != "MESH":
+                    bpy.data.objects.remove(ob)
+            sc = bpy.context.scene
+            sc.frame_start, sc.frame_end = 1, 2
+            assert bpy.ops.sthr.bake() == {{'FINISHED'}}
+            cube = bpy.data.objects["Cube"]
+            me = cube.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+            assert "sthr_radiance" in me.attributes
+            assert bpy.ops.sthr.clear_bake() == {{'FINISHED'}}
+            print("BAKED")
         addon_utils.disable(pkg)
         assert not hasattr(bpy.types.Scene, "sthr")
         print("EXTENSION OK")
