@@ -85,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"      solver {key}: {value}")
 
     blend = args.out / "spots.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=True)
-    print(f"saved {blend} ({blend.stat().st_size / 2**20:.1f} MiB, compressed)")
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), compress=False)
+    print(f"saved {blend} ({blend.stat().st_size / 2**20:.1f} MiB, uncompressed)")
 
     props.display_radiosity = True
     setup_render(bpy, args.resolution, args.samples)

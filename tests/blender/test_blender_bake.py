@@ -11,7 +11,15 @@ import threading
 import bpy
 import numpy as np
 import pytest
-from blender_helpers import box_arrays, diffuse_material, keyframe_path, mesh_object, read_radiance, render_mean, snapshot
+from blender_helpers import (
+    box_arrays,
+    diffuse_material,
+    keyframe_path,
+    mesh_object,
+    read_radiance,
+    render_mean,
+    snapshot,
+)
 
 from space_time_radiosity import operators
 from space_time_radiosity.blender import bake_back
