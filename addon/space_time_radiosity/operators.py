@@ -169,6 +169,9 @@ class STHR_OT_bake(bpy.types.Operator):
         last_bake.clear()
         last_bake.update(summary)
         self.report({"INFO"}, _summary_text(summary))
+        skipped = summary["solver_stats"].get("skipped_faces", 0)
+        if skipped:
+            self.report({"WARNING"}, f"Space-Time Radiosity: {skipped} degenerate faces were skipped")
         return {"FINISHED"}
 
     # -- synchronous (background) ----------------------------------------------------------

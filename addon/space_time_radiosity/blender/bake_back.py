@@ -275,6 +275,26 @@ def apply_solution(
         raise
 
     clear_bake(keep_shared=True, keep_holders=set(holders.values()))
+    try:
+        _install(exported, holders, ng, display, stats)
+    except BaseException:
+        # Not expected (the exporter checked the objects are editable): leave no half bake.
+        clear_bake()
+        for holder in holders.values():
+            if holder.name in bpy.data.objects:
+                _remove_holder(holder)
+        raise
+    return stats
+
+
+def _install(
+    exported: ExportedScene,
+    holders: dict[str, bpy.types.Object],
+    ng: bpy.types.GeometryNodeTree,
+    display: bool,
+    stats: BakeBackStats,
+) -> None:
+    """Wire each holder to its object: placeholder attribute, modifier, record."""
     ids = {name: _socket_id(ng, name) for name in (_IN_HOLDER, _IN_START, _IN_COUNT, _IN_CORNERS, _IN_DISPLAY)}
     for name, holder in holders.items():
         ob = bpy.data.objects[name]
@@ -303,7 +323,6 @@ def apply_solution(
         record["frame_count"] = int(exported.frame_count)
         ob[RECORD] = record
         stats.objects += 1
-    return stats
 
 
 def set_display(display: bool) -> None:

@@ -59,6 +59,10 @@ def participating_objects(
         candidates = scene.objects
     meshes = [ob for ob in candidates if ob.type == "MESH" and _is_visible(ob, view_layer)]
     lights = [ob for ob in scene.objects if ob.type == "LIGHT" and _is_visible(ob, view_layer)]
+    for ob in meshes:
+        # The result is written onto the object and its mesh, so both must be editable.
+        if ob.library is not None or (ob.data is not None and ob.data.library is not None):
+            raise ExportError(f"object '{ob.name}' is linked from a library and cannot receive the bake")
     meshes.sort(key=lambda o: o.name)
     lights.sort(key=lambda o: o.name)
     return meshes, lights
