@@ -1,0 +1,233 @@
+"""Type stubs of the sthr extension module (``sthr._sthr``)."""
+
+import os
+from typing import Any, Callable, Literal, TypedDict, final
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+_Method = Literal["space_time", "frame_by_frame"]
+_PathLike = str | os.PathLike[str]
+
+class _ValidationReport(TypedDict):
+    skipped_faces: list[tuple[int, int]]
+
+class _SettingsDict(TypedDict):
+    method: _Method
+    order: int
+    threshold: float
+    min_area_fraction: float
+    transfer_cutoff: float
+    max_iterations: int
+    tolerance: float
+    space_points: int
+    time_points: int
+    visibility_points: int
+    threads: int
+    smoothing_angle: float
+    max_time_level: int | None
+    memory_budget_mb: float | None
+
+class Error(Exception):
+    """Base class of every error raised by sthr.
+
+    Attributes are set where they apply (others are absent): ``kind`` (the Rust error
+    variant name, or ``"BadArgument"``/``"Panic"``), ``object``, ``owner``, ``face``,
+    ``frame``, ``light``, ``setting``, ``filename``.
+    """
+
+    kind: str
+
+class InvalidSceneError(Error, ValueError):
+    """The scene or a scene file is unusable; the message names the object/face/light/frame."""
+
+class InvalidSettingsError(Error, ValueError):
+    """A solver setting is out of range; the message names the setting."""
+
+class MemoryBudgetError(Error, MemoryError):
+    """The solve would exceed ``Settings.memory_budget_mb``."""
+
+class CancelledError(Error):
+    """The solve was cancelled."""
+
+class SceneIOError(Error, OSError):
+    """A scene file could not be read or written."""
+
+@final
+class Scene:
+    """An animated scene: objects and lights over a range of frames."""
+
+    def __init__(self, frame_start: int = 1, frame_count: int = 1, fps: float = 24.0) -> None: ...
+    def add_object(
+        self,
+        name: str,
+        vertices: npt.ArrayLike,
+        face_sizes: npt.ArrayLike,
+        face_indices: npt.ArrayLike,
+        reflectance: npt.ArrayLike,
+        emission: npt.ArrayLike,
+        world_from_object: npt.ArrayLike,
+        emission_scale: npt.ArrayLike | float | None = None,
+        two_sided: bool = False,
+    ) -> int:
+        """Add a mesh object (vertices (V,3), face_sizes (F,), face_indices (sum,),
+        reflectance/emission (F,3) or (3,), world_from_object (4,4) or (N,4,4) row-major,
+        emission_scale None/scalar/(N,)); returns its index."""
+    def add_point_light(
+        self,
+        name: str,
+        position: npt.ArrayLike,
+        color: npt.ArrayLike,
+        intensity: npt.ArrayLike | float,
+    ) -> int:
+        """Add a point light (intensity in W/sr); returns its index."""
+    def add_spot_light(
+        self,
+        name: str,
+        position: npt.ArrayLike,
+        direction: npt.ArrayLike,
+        color: npt.ArrayLike,
+        intensity: npt.ArrayLike | float,
+        cone_angle: float,
+        blend: float = 0.0,
+    ) -> int:
+        """Add a spot light (full cone angle in radians, blend in [0,1]); returns its index."""
+    def add_sun_light(
+        self,
+        name: str,
+        direction: npt.ArrayLike,
+        color: npt.ArrayLike,
+        intensity: npt.ArrayLike | float,
+    ) -> int:
+        """Add a sun light (irradiance in W/m²); returns its index."""
+    @property
+    def object_count(self) -> int: ...
+    @property
+    def light_count(self) -> int: ...
+    @property
+    def frame_count(self) -> int: ...
+    @property
+    def frame_start(self) -> int: ...
+    @property
+    def fps(self) -> float: ...
+    @property
+    def face_count(self) -> int: ...
+    @property
+    def object_names(self) -> list[str]: ...
+    @property
+    def light_names(self) -> list[str]: ...
+    def to_json(self) -> str:
+        """The scene in the versioned JSON scene format."""
+    def write(self, path: _PathLike) -> None:
+        """Write a JSON scene file (raises SceneIOError)."""
+    @staticmethod
+    def from_json(text: str) -> Scene:
+        """Parse JSON scene text (raises InvalidSceneError)."""
+    @staticmethod
+    def read(path: _PathLike) -> Scene:
+        """Read a JSON scene file (raises SceneIOError, InvalidSceneError)."""
+    def validate(self) -> _ValidationReport:
+        """Check the scene; returns the skipped zero-area faces, raises InvalidSceneError."""
+    def __eq__(self, other: object) -> bool: ...
+
+class Settings:
+    """Solver settings; every setting is a keyword argument and an attribute."""
+
+    method: _Method
+    order: int
+    threshold: float
+    min_area_fraction: float
+    transfer_cutoff: float
+    max_iterations: int
+    tolerance: float
+    space_points: int
+    time_points: int
+    visibility_points: int
+    threads: int
+    smoothing_angle: float
+    max_time_level: int | None
+    memory_budget_mb: float | None
+
+    def __init__(
+        self,
+        *,
+        method: _Method = ...,
+        order: int = ...,
+        threshold: float = ...,
+        min_area_fraction: float = ...,
+        transfer_cutoff: float = ...,
+        max_iterations: int = ...,
+        tolerance: float = ...,
+        space_points: int = ...,
+        time_points: int = ...,
+        visibility_points: int = ...,
+        threads: int = ...,
+        smoothing_angle: float = ...,
+        max_time_level: int | None = ...,
+        memory_budget_mb: float | None = ...,
+    ) -> None: ...
+    @staticmethod
+    def preview() -> Settings:
+        """The quick-look preset."""
+    @staticmethod
+    def production() -> Settings:
+        """The final-quality preset."""
+    def to_dict(self) -> _SettingsDict:
+        """All settings as a dict; ``Settings(**s.to_dict()) == s``."""
+    def copy(self) -> Settings: ...
+    def __copy__(self) -> Settings: ...
+    def __deepcopy__(self, memo: Any) -> Settings: ...
+    def __eq__(self, other: object) -> bool: ...
+
+@final
+class Solution:
+    """Radiance per face corner and frame, point queries and statistics."""
+
+    @property
+    def frame_count(self) -> int: ...
+    @property
+    def frame_start(self) -> int: ...
+    @property
+    def fps(self) -> float: ...
+    @property
+    def object_count(self) -> int: ...
+    def object_name(self, i: int) -> str: ...
+    def corner_count(self, i: int) -> int: ...
+    def corner_radiance(self, i: int) -> npt.NDArray[np.float32]:
+        """Radiance of object i, shape (frame_count, corner_count, 3), float32."""
+    def radiance_at(
+        self, object: int, face: int, u: float, v: float, frame: int
+    ) -> tuple[float, float, float]:
+        """Radiance at (u, v) of a face at frame index ``frame`` (0-based)."""
+    @property
+    def stats(self) -> dict[str, Any]:
+        """Solve statistics (elements, links, iterations, converged, seconds, ...)."""
+
+@final
+class Job:
+    """A solve running on a background thread."""
+
+    @property
+    def progress(self) -> float: ...
+    @property
+    def message(self) -> str: ...
+    @property
+    def done(self) -> bool: ...
+    @property
+    def cancelled(self) -> bool: ...
+    def cancel(self) -> None: ...
+    def result(self, timeout: float | None = None) -> Solution:
+        """Wait for and return the Solution; re-raises the solve's error."""
+
+def solve(
+    scene: Scene,
+    settings: Settings | None = None,
+    progress: Callable[[float, str], object] | None = None,
+) -> Solution:
+    """Solve (blocking, GIL released, Ctrl-C cancels); progress(fraction, message) is called
+    about every 50 ms on the calling thread."""
+
+def solve_async(scene: Scene, settings: Settings | None = None) -> Job:
+    """Start a solve on a background thread and return its Job."""
