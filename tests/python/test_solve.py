@@ -117,13 +117,19 @@ def test_progress_callback_error_cancels_and_propagates(large_scene):
     class Stop(Exception):
         pass
 
+    phases = []
+
     def progress(fraction, message):
+        phases.append(message)
         raise Stop("user abort")
 
     t0 = time.monotonic()
     with pytest.raises(Stop, match="user abort"):
         sthr.solve(large_scene, progress=progress)
-    assert time.monotonic() - t0 < 2.5, "the solve did not stop promptly after the callback raised"
+    elapsed = time.monotonic() - t0
+    # the callback first runs after ~50 ms; the solve must then stop within the 2 s budget
+    assert len(phases) == 1
+    assert elapsed < 2.1, f"the solve took {elapsed:.2f} s to stop during phase {phases[0]!r}"
 
 
 def test_bad_progress_argument():
@@ -166,13 +172,14 @@ def test_cancel_large_job_is_prompt(large_scene):
     assert not job.done, "the large job finished before it could be cancelled; make it larger"
     with pytest.raises(TimeoutError):
         job.result(timeout=0.05)
+    phase = job.message
     t0 = time.monotonic()
     job.cancel()
     assert job.cancelled
     with pytest.raises(sthr.CancelledError):
-        job.result(timeout=10)
+        job.result(timeout=20)
     elapsed = time.monotonic() - t0
-    assert elapsed < 2.0, f"cancel took {elapsed:.2f} s"
+    assert elapsed < 2.0, f"cancel during the solver phase {phase!r} took {elapsed:.2f} s"
     assert job.done
 
 
@@ -244,6 +251,6 @@ def test_ctrl_c_cancels_blocking_solve():
             proc.kill()
     assert "INTERRUPTED" in out, (out, err)
     interrupted_at = float(out.split("INTERRUPTED")[1].split()[0])
-    assert interrupted_at - sent < 2.0
+    assert interrupted_at - sent < 2.0, f"Ctrl-C took {interrupted_at - sent:.2f} s to stop the solve"
     assert done - sent < 5.0
     assert proc.returncode == 0, err
