@@ -40,6 +40,7 @@ def moving_box_scene() -> dict[str, object]:
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, FRAMES
     scene.render.fps, scene.render.fps_base = 24, 1.0
+    scene.sthr.quality = "PREVIEW"  # keeps the tests quick on two shared cores
     rv, rs, ri = box_arrays(2.0, 3, inward=True)
     room = mesh_object("Room", rv, rs, ri)
     room.data.materials.append(diffuse_material("Wall", (0.6, 0.6, 0.6)))
@@ -83,9 +84,9 @@ def direct_solution(sthr, data: dict[str, object]):
     return sthr.solve(scene, settings), {"Box": i_box, "Room": i_room}
 
 
-def _skip_if_stub(solution) -> None:
+def _skip_if_stub(stats: dict) -> None:
     """Skip checks that need light transport while the bindings wrap the stub solver."""
-    if dict(solution.stats).get("method") == "stub":
+    if dict(stats).get("method") == "stub":
         pytest.skip("the sthr module is the stub solver (no light transport yet)")
 
 
@@ -130,12 +131,13 @@ def test_moving_box_matches_the_python_api(empty_scene, sthr, tmp_path):
     for f in (1, FRAMES):
         np.testing.assert_array_equal(read_radiance(room, f), floor[f - 1])
     # The colours change across frames: the box's shadow moves over the floor.
-    _skip_if_stub(solution)
-    assert np.abs(floor[0] - floor[-1]).max() > 0.05 * floor.max()
+    _skip_if_stub(solution.stats)
+    change = np.abs(floor[-1] - floor[0]) / np.maximum(floor[0], 1e-6)
+    assert change.max() > 0.1, f"largest relative change between the first and last frame: {change.max():.3f}"
 
 
 def _floor_mean(room: bpy.types.Object, frame: int) -> tuple[float, float]:
-    """Area-weighted mean (and range) of the baked radiance over the floor (z = −1)."""
+    """Area-weighted mean (and range) of the baked radiance over the floor strip z = −1, x ≥ 1/3."""
     values = read_radiance(room, frame).mean(axis=1)
     me = room.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
     me.calc_loop_triangles()
@@ -148,7 +150,7 @@ def _floor_mean(room: bpy.types.Object, frame: int) -> tuple[float, float]:
     lv = np.empty(len(me.loops), np.int32)
     me.loops.foreach_get("vertex_index", lv)
     p = co[lv[tri]]  # (T, 3, 3)
-    on_floor = np.all(np.isclose(p[:, :, 2], -1.0), axis=1)
+    on_floor = np.all(np.isclose(p[:, :, 2], -1.0), axis=1) & np.all(p[:, :, 0] >= 1.0 / 3.0 - 1e-6, axis=1)
     area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)[on_floor]
     tri_mean = values[tri[on_floor]].mean(axis=1)
     v = values[tri[on_floor]]
@@ -162,13 +164,14 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     scene = empty_scene
     assert bpy.ops.sthr.bake() == {"FINISHED"}
     scene.sthr.display_radiosity = True
-    # An orthographic camera under the floor looking up frames exactly the floor (x, y ∈ [−1, 1]):
+    # An orthographic camera under the floor looking up frames exactly the strip of floor faces
+    # x ∈ [1/3, 1], y ∈ [−1, 1] (the box's shadow reaches it at the last frame, not the first):
     # it sees the floor's back face, which the emission shader shows like the front.
     cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(cam)
     cam.data.type = "ORTHO"
-    cam.data.ortho_scale = 2.0
-    cam.location = (0.0, 0.0, -1.5)
+    cam.data.ortho_scale = 2.0  # the larger image side: y
+    cam.location = (2.0 / 3.0, 0.0, -1.5)
     cam.rotation_euler = (math.pi, 0.0, 0.0)
     scene.camera = cam
     world = bpy.data.worlds.new("Black")
@@ -177,7 +180,7 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     scene.world = world
     r = scene.render
     r.engine = "CYCLES"
-    r.resolution_x = r.resolution_y = 32
+    r.resolution_x, r.resolution_y = 12, 36
     r.resolution_percentage = 100
     r.image_settings.file_format = "OPEN_EXR"
     r.image_settings.color_depth = "32"
@@ -194,7 +197,6 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     c.filter_width = 1.0
     c.max_bounces = 0
     means = {f: render_mean(str(tmp_path / f"f{f}.exr"), f) for f in (1, FRAMES)}
-    solution, _index = direct_solution(sthr, data)
     expect = {f: _floor_mean(data["room"][0], f) for f in (1, FRAMES)}
     # Emission-only shading has no path-tracing noise: the only randomness is where each of the
     # spp samples falls inside its pixel (box filter = the pixel footprint), so each frame's image
@@ -205,7 +207,7 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     sigma = {f: expect[f][1] / math.sqrt(12 * spp * npix) for f in (1, FRAMES)}
     for f in (1, FRAMES):
         assert means[f] == pytest.approx(expect[f][0], abs=4 * sigma[f] + 1e-5 * max(expect[f][0], 1e-3))
-    _skip_if_stub(solution)
+    _skip_if_stub(operators.last_bake["solver_stats"])
     ratio = means[FRAMES] / means[1]
     expected_ratio = expect[FRAMES][0] / expect[1][0]
     tol = sum(4 * sigma[f] / expect[f][0] for f in (1, FRAMES)) + 1e-4
@@ -218,7 +220,8 @@ def test_rebake_replaces_and_clear_removes_everything(empty_scene, sthr):
     moving_box_scene()
     before = snapshot()
     assert bpy.ops.sthr.bake() == {"FINISHED"}
-    empty_scene.sthr.quality = "PREVIEW"
+    empty_scene.sthr.quality = "CUSTOM"
+    empty_scene.sthr.threshold = 0.4
     assert bpy.ops.sthr.bake() == {"FINISHED"}
     room = bpy.data.objects["Room"]
     assert [m.name for m in room.modifiers] == [bake_back.MODIFIER_NAME]
@@ -227,7 +230,7 @@ def test_rebake_replaces_and_clear_removes_everything(empty_scene, sthr):
     empty_scene.sthr.display_radiosity = True
     assert bpy.ops.sthr.clear_bake() == {"FINISHED"}
     empty_scene.sthr.display_radiosity = False
-    empty_scene.sthr.quality = "DEFAULT"
+    empty_scene.sthr.quality = "PREVIEW"
     empty_scene.frame_set(1)
     assert snapshot() == before
 
@@ -264,7 +267,7 @@ def test_cancel_changes_nothing(empty_scene, sthr):
         assert bpy.ops.sthr.bake() == {"CANCELLED"}
     finally:
         timer.cancel()
-    empty_scene.sthr.quality = "DEFAULT"
+    empty_scene.sthr.quality = "PREVIEW"
     assert snapshot() == before
 
 
