@@ -191,7 +191,7 @@ def build_scene(bpy, frames: int, divisions: int) -> None:
         ob = bpy.data.objects.new(light.name, light)
         scene.collection.objects.link(ob)
         ob.location = (x, 0.0, sz - 0.2)
-        ob.rotation_mode = "ZXY"
+        ob.rotation_mode = "XYZ"  # R = Rz·Ry·Rx: tilt about X, then sweep about the world Z
         ob.rotation_euler = (math.radians(60.0), 0.0, math.radians(90.0 * i))
         ob.keyframe_insert("rotation_euler", frame=1)
         ob.rotation_euler.z += sense * 2.0 * math.pi
