@@ -211,6 +211,7 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     ratio = means[FRAMES] / means[1]
     expected_ratio = expect[FRAMES][0] / expect[1][0]
     tol = sum(4 * sigma[f] / expect[f][0] for f in (1, FRAMES)) + 1e-4
+    print(f"render means {means}, solution floor means {expect}, ratio {ratio:.5f} vs {expected_ratio:.5f} ± {tol:.5f}")
     assert ratio == pytest.approx(expected_ratio, rel=tol)
     assert abs(expected_ratio - 1.0) > 3 * tol, "the two frames should differ visibly"
 
