@@ -230,6 +230,16 @@ class STHR_OT_bake(bpy.types.Operator):
         STHR_OT_bake._running = False
 
     def modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
+        try:
+            return self._modal(context, event)
+        except Exception as exc:  # never leave the UI stuck in a running bake
+            if not self._job.done:
+                self._job.cancel()
+            self._end_modal(context)
+            self.report({"ERROR"}, f"Space-Time Radiosity: {exc}")
+            return {"CANCELLED"}
+
+    def _modal(self, context: bpy.types.Context, event: bpy.types.Event) -> set[str]:
         if event.type == "ESC" and event.value == "PRESS" and not self._cancelled:
             self._cancelled = True
             self._job.cancel()

@@ -54,6 +54,7 @@ class _Op:
     _status = operators.STHR_OT_bake._status
     _end_modal = operators.STHR_OT_bake._end_modal
     modal = operators.STHR_OT_bake.modal
+    _modal = operators.STHR_OT_bake._modal
 
     def __init__(self, context: bpy.types.Context):
         scene = context.scene
@@ -103,3 +104,18 @@ def test_modal_escape_cancels_and_changes_nothing(empty_scene):
     assert operators.STHR_OT_bake._running is False
     assert snapshot() == before
     assert not bake_back.has_bake()
+
+
+def test_modal_error_ends_the_bake(empty_scene):
+    op = _Op(bpy.context)
+    before = snapshot()
+
+    def broken():
+        raise RuntimeError("solver exploded")
+
+    op._job.result = broken
+    op._job.done = True
+    assert op.modal(bpy.context, _event("TIMER")) == {"CANCELLED"}
+    assert operators.STHR_OT_bake._running is False
+    assert any("solver exploded" in msg for _kind, msg in op.reports)
+    assert snapshot() == before
