@@ -302,3 +302,37 @@ def test_non_finite_transform_reports_and_changes_nothing(empty_scene):
     key = "object:Box:matrix"
     assert np.array_equal(np.array(after.pop(key)), np.array(before.pop(key)), equal_nan=True)
     assert after == before
+
+
+@pytest.mark.needs_sthr
+@pytest.mark.parametrize("kind", ["POINT", "SPOT", "SUN", "AREA"])
+def test_light_units_end_to_end(empty_scene, sthr, kind):
+    """A small grey patch 2 m under a light bakes to ρ·E/π with Blender's light units (notes §4.1)."""
+    rho, d, half = 0.5, 2.0, 0.02
+    empty_scene.frame_start = empty_scene.frame_end = 1
+    v = np.array([[-half, -half, 0], [half, -half, 0], [half, half, 0], [-half, half, 0]], np.float32)
+    patch = mesh_object("Patch", v, np.array([4], np.uint32), np.arange(4, dtype=np.uint32))
+    patch.data.materials.append(diffuse_material("Grey", (rho, rho, rho)))
+    data = bpy.data.lights.new("Light", kind)
+    data.energy = {"POINT": 100.0, "SPOT": 100.0, "SUN": 3.0, "AREA": 2.0}[kind]
+    if kind in {"POINT", "SPOT"}:
+        data.shadow_soft_size = 0.0
+    if kind == "SPOT":
+        data.spot_size = math.radians(30.0)
+    if kind == "AREA":
+        data.size = 0.1  # small against d: the patch sees it as a point of intensity Lₑ·A
+    light = bpy.data.objects.new("Light", data)
+    empty_scene.collection.objects.link(light)
+    light.location = (0.0, 0.0, d)  # every light points along its local −Z: straight down
+    empty_scene.frame_set(1)
+    assert bpy.ops.sthr.bake() == {"FINISHED"}
+    if kind in {"POINT", "SPOT"}:
+        irradiance = data.energy / (4 * math.pi) / d**2
+    elif kind == "SUN":
+        irradiance = data.energy
+    else:
+        # Lₑ = P/(π·A); a small source of area A at distance d gives E ≈ Lₑ·A/d².
+        irradiance = data.energy / (math.pi * data.size**2) * data.size**2 / d**2
+    # Over the patch cos θ / r² varies by < 0.02% (half-width 2 cm at 2 m); the small-source
+    # approximation for the area light is good to (size/d)² ≈ 0.3%; allow 1%.
+    np.testing.assert_allclose(read_radiance(patch, 1), rho * irradiance / math.pi, rtol=1e-2)
