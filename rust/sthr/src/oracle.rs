@@ -22,6 +22,8 @@ pub enum Verdict {
     Space,
     /// Refine in time first.
     Time,
+    /// Refine the emitter in space: its mean radiance hides a variation.
+    Emitter,
 }
 
 /// Decide from the errors e(c, m), stored control-point major (`err[c * nt + m]`).

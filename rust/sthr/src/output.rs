@@ -7,7 +7,7 @@
 //! Negative values that a higher-order time basis can produce are clamped to 0 and counted.
 
 use crate::error::{Error, Result};
-use crate::hierarchy::Hierarchy;
+use crate::hierarchy::{Hierarchy, Rgb};
 use crate::scene::{FrameRange, Scene};
 use crate::stats::Stats;
 use crate::transport::Transport;
@@ -99,6 +99,115 @@ impl Solution {
             part.transport.clock.duration,
         );
         part.transport.eval(h, leaf, t)
+    }
+
+    /// Time coefficients (per channel, L of them) of the root element of (object, face): the
+    /// projection of its radiance over the whole animation (space-time solves only; `None` for
+    /// skipped faces or frame-by-frame solutions).
+    #[must_use]
+    pub fn root_coefficients(&self, object: usize, face: usize) -> Option<Rgb> {
+        let patch = *self.patch_of.get(object)?.get(face)?;
+        if patch == u32::MAX || self.parts.len() != 1 {
+            return None;
+        }
+        let h = &self.parts[0].hierarchy;
+        Some(h.get(h.roots[patch as usize]).b)
+    }
+
+    /// One-sided limits (left, right) of the radiance at face parameters `uv` of (object, face)
+    /// at time t, from the polynomials of the leaves on either side (the seed's temporal
+    /// discontinuity J = |right − left| / mean).
+    #[must_use]
+    pub fn limits(&self, object: usize, face: usize, uv: [f64; 2], t: f64) -> Option<([f64; 3], [f64; 3])> {
+        let patch = *self.patch_of.get(object)?.get(face)?;
+        if patch == u32::MAX || self.parts.len() != 1 {
+            return None;
+        }
+        let part = &self.parts[0];
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let d = tr.clock.duration;
+        let eval_at = |leaf: crate::hierarchy::ElemId, t: f64| {
+            let e = h.get(leaf);
+            let s = tr.clock.s(e.interval, t).clamp(0.0, 1.0);
+            let mut out = [0.0; 3];
+            for ch in 0..3 {
+                out[ch] = crate::basis::eval(&e.b[ch], h.order, s);
+            }
+            out
+        };
+        let root = h.roots[patch as usize];
+        let right = h.leaf_at(root, uv, t, d);
+        let left = h.leaf_at(root, uv, t - 1e-9 * d, d);
+        Some((eval_at(left, t), eval_at(right, t)))
+    }
+
+    /// Area-weighted mean over all leaves of (radiance, emission) at frame index `frame`:
+    /// in a closed scene of uniform reflectance ρ, mean radiance = mean emission / (1 − ρ)
+    /// (notes/theory.md §1.7).
+    #[must_use]
+    pub fn area_means(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
+        let part = self.part_for(frame);
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let t = self.frames.time(frame);
+        let (mut b, mut e, mut area) = ([0.0; 3], [0.0; 3], 0.0);
+        for &root in &h.roots {
+            let mut stack = vec![root];
+            while let Some(id) = stack.pop() {
+                let el = h.get(id);
+                match el.children {
+                    crate::hierarchy::Children::Space(ids) => stack.extend(ids),
+                    crate::hierarchy::Children::Time(ids) => stack.push(ids[el.interval.child_of(t, tr.clock.duration)]),
+                    crate::hierarchy::Children::None => {
+                        let s = tr.clock.s(el.interval, t);
+                        for ch in 0..3 {
+                            b[ch] += el.area * crate::basis::eval(&el.b[ch], h.order, s);
+                            e[ch] += el.area * crate::basis::eval(&el.emission[ch], h.order, s);
+                        }
+                        area += el.area;
+                    }
+                }
+            }
+        }
+        for ch in 0..3 {
+            b[ch] /= area;
+            e[ch] /= area;
+        }
+        (b, e)
+    }
+
+    /// Power balance at frame index `frame`, per channel, in units of radiance × area:
+    /// (emitted Σ A·Lₑ, absorbed Σ A·(1 − ρ)·I) over all leaves, where I = (B − Lₑ)/ρ is the
+    /// gathered irradiance (over π). In a closed scene the two agree (notes/theory.md §1.7);
+    /// faces with ρ = 0 in some channel are left out of that channel's absorbed sum.
+    #[must_use]
+    pub fn energy(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
+        let part = self.part_for(frame);
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let t = self.frames.time(frame);
+        let (mut emitted, mut absorbed) = ([0.0; 3], [0.0; 3]);
+        for &root in &h.roots {
+            let rho = tr.patches[h.get(root).patch as usize].rho;
+            let mut stack = vec![root];
+            while let Some(id) = stack.pop() {
+                let el = h.get(id);
+                match el.children {
+                    crate::hierarchy::Children::Space(ids) => stack.extend(ids),
+                    crate::hierarchy::Children::Time(ids) => stack.push(ids[el.interval.child_of(t, tr.clock.duration)]),
+                    crate::hierarchy::Children::None => {
+                        let s = tr.clock.s(el.interval, t);
+                        for ch in 0..3 {
+                            let b = crate::basis::eval(&el.b[ch], h.order, s);
+                            let e = crate::basis::eval(&el.emission[ch], h.order, s);
+                            emitted[ch] += el.area * e;
+                            if rho[ch] > 0.0 {
+                                absorbed[ch] += el.area * (1.0 - rho[ch]) * (b - e) / rho[ch];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (emitted, absorbed)
     }
 
     fn reconstruct(&mut self, scene: &Scene, smoothing_angle: f64) {

@@ -97,6 +97,39 @@ pub fn disk_mesh(r: f64, n: usize, facing_up: bool) -> Mesh {
     }
 }
 
+/// A disk of radius r in the z = 0 plane as a polar grid: a fan of `sectors` triangles in the
+/// middle ring and quads in the `rings − 1` outer rings (near-square cells away from the centre).
+#[must_use]
+pub fn polar_disk_mesh(r: f64, rings: usize, sectors: usize, facing_up: bool) -> Mesh {
+    let mut positions = vec![[0.0, 0.0, 0.0]];
+    for k in 1..=rings {
+        let rk = r * k as f64 / rings as f64;
+        for i in 0..sectors {
+            let a = 2.0 * PI * i as f64 / sectors as f64;
+            positions.push([rk * a.cos(), rk * a.sin(), 0.0]);
+        }
+    }
+    let at = |k: usize, i: usize| (1 + (k - 1) * sectors + i % sectors) as u32;
+    let (mut face_sizes, mut face_indices) = (Vec::new(), Vec::new());
+    for i in 0..sectors {
+        let f = [0, at(1, i), at(1, i + 1)];
+        face_sizes.push(3);
+        face_indices.extend(if facing_up { f } else { [f[0], f[2], f[1]] });
+    }
+    for k in 1..rings {
+        for i in 0..sectors {
+            let f = [at(k, i), at(k + 1, i), at(k + 1, i + 1), at(k, i + 1)];
+            face_sizes.push(4);
+            if facing_up {
+                face_indices.extend(f);
+            } else {
+                face_indices.extend([f[0], f[3], f[2], f[1]]);
+            }
+        }
+    }
+    Mesh { positions, face_sizes, face_indices }
+}
+
 fn rotation_x(angle: f64, t: [f64; 3]) -> Matrix4 {
     let (s, c) = angle.sin_cos();
     [

@@ -368,30 +368,24 @@ impl Solver<'_> {
         }
         self.compute(&mut links);
         self.check_memory(&links)?;
-        // Radiance scale: the brightest emission, or the brightest direct reflection of a light.
-        let mut scale: f64 = 0.0;
-        for e in &self.h.elements {
-            for ch in 0..3 {
-                scale = scale.max(e.emission[ch][0].abs());
-            }
-        }
-        for p in 0..self.tr.patches.len() {
-            let le = self.tr.patches[p].emission;
-            let obj = &self.tr.objects[self.tr.patches[p].object as usize];
-            let smax = obj.emission_scale.iter().copied().fold(
-                if obj.emission_scale.is_empty() {
-                    1.0
-                } else {
-                    0.0
-                },
-                f64::max,
-            );
-            scale = scale.max(le.iter().copied().fold(0.0, f64::max) * smax);
-        }
+        // Radiance scale: the brightest first-bounce reflected radiance (time mean) of any
+        // face; the threshold ε is relative to it. Only if nothing is lit, the brightest emission.
+        let order = self.h.order;
+        let mut first = vec![[0.0f64; 3]; self.h.elements.len()];
         for l in &links {
-            if let Source::Light(_) = l.source {
-                scale = scale.max(l.light_err_direct());
+            let rho = self.rho[self.h.get(l.receiver).patch as usize];
+            let g = &mut first[l.receiver as usize];
+            for ch in 0..3 {
+                let v = match l.source {
+                    Source::Light(_) => l.coef[ch][0],
+                    Source::Element(e) => (0..order).map(|j| l.coef[0][j] * self.h.get(e).b[ch][j]).sum(),
+                };
+                g[ch] += rho[ch] * v;
             }
+        }
+        let mut scale = first.iter().flatten().copied().fold(0.0, f64::max);
+        if scale <= 0.0 {
+            scale = self.h.elements.iter().flat_map(|e| e.emission.iter().map(|c| c[0].abs())).fold(0.0, f64::max);
         }
         self.scale = scale;
         self.links = links;
@@ -445,15 +439,14 @@ impl Solver<'_> {
     fn verdict(&self, l: &Link) -> Verdict {
         let ek = self.h.get(l.receiver);
         let rho = self.rho[ek.patch as usize];
+        let order = self.h.order;
+        let eps = self.eps;
         match l.source {
             Source::Light(_) => {
                 let nt = usize::from(l.n_times);
-                let errs: Vec<f64> = l.control[..l.control.len() - 1]
-                    .iter()
-                    .map(|v| f64::from(*v))
-                    .collect();
+                let errs: Vec<f64> = l.control[..l.control.len() - 1].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
-                decide(l.light_err, &errs, nc, nt, self.eps)
+                decide(l.light_err, &errs, nc, nt, eps)
             }
             Source::Element(e) => {
                 let el = self.h.get(e);
@@ -462,17 +455,22 @@ impl Solver<'_> {
                 let s_recv: Vec<f64> = times.iter().map(|t| clock.s(ek.interval, *t)).collect();
                 let s_emit: Vec<f64> = times.iter().map(|t| clock.s(el.interval, *t)).collect();
                 let nc = self.tr.control_points(&ek.region).len();
-                let (max_err, errs, _) = element_errors(
-                    &l.coef,
-                    &el.b,
-                    rho,
-                    self.h.order,
-                    &l.control,
-                    nc,
-                    &s_recv,
-                    &s_emit,
-                );
-                decide(max_err, &errs, nc, times.len(), self.eps)
+                let (max_err, errs, _) = element_errors(&l.coef, &el.b, rho, order, &l.control, nc, &s_recv, &s_emit);
+                // The direct value uses the emitter's mean radiance; where the emitter is already
+                // subdivided, its children's spread bounds the error of that mean.
+                let mut spread: f64 = 0.0;
+                if let Children::Space(ids) = el.children {
+                    for c in ids {
+                        let bc = &self.h.get(c).b;
+                        for ch in 0..3 {
+                            spread = spread.max(rho[ch] * l.coef[0][0] * (bc[ch][0] - el.b[ch][0]).abs());
+                        }
+                    }
+                }
+                if spread > max_err && max_err + spread > eps {
+                    return Verdict::Emitter;
+                }
+                decide(max_err + spread, &errs, nc, times.len(), eps)
             }
         }
     }
@@ -499,27 +497,34 @@ impl Solver<'_> {
                     continue;
                 }
                 let (recv, src) = (self.links[i].receiver, self.links[i].source);
-                let first = if *v == Verdict::Time {
-                    self.refine_time(recv, src)
-                } else {
-                    self.refine_space(recv, src)
+                // A space verdict never falls back to time: errors that do not vary in time are
+                // not reduced by a time split (and a static scene must never split in time).
+                let out = match v {
+                    Verdict::Time => self.refine_time(recv, src).or_else(|| self.refine_space(recv, src, false)),
+                    Verdict::Emitter => self.refine_space(recv, src, true),
+                    _ => self.refine_space(recv, src, false),
                 };
-                let out = first.or_else(|| {
-                    if *v == Verdict::Time {
-                        self.refine_space(recv, src)
-                    } else {
-                        self.refine_time(recv, src)
-                    }
-                });
                 if let Some(new) = out {
                     dead[i] = true;
                     fresh.extend(new.into_iter().map(|(r, s)| Link::new(r, s)));
                 }
             }
+            // Links stay at space leaves of their receivers: a link whose receiver was split in
+            // space moves to the four children, so that every element's links are computed over
+            // that element itself and a closed uniform enclosure stays exact at any threshold.
+            let split: Vec<bool> = self.h.elements.iter().map(|e| matches!(e.children, Children::Space(_))).collect();
+            for (i, l) in self.links.iter().enumerate() {
+                if !dead[i] && split[l.receiver as usize] {
+                    dead[i] = true;
+                    fresh.push(Link::new(l.receiver, l.source));
+                }
+            }
+            let fresh = self.descend_space(fresh);
             if fresh.is_empty() {
                 break;
             }
             changed = true;
+            let mut fresh = fresh;
             self.compute(&mut fresh);
             self.check_memory(&fresh)?;
             let mut idx = 0;
@@ -534,6 +539,23 @@ impl Solver<'_> {
             pending = (start..self.links.len()).collect();
         }
         Ok(changed)
+    }
+
+    /// Replace links whose receiver has space children by links to those children (recursively).
+    fn descend_space(&self, links: Vec<Link>) -> Vec<Link> {
+        let mut out = Vec::with_capacity(links.len());
+        let mut stack: Vec<Link> = links.into_iter().rev().collect();
+        while let Some(l) = stack.pop() {
+            match self.h.get(l.receiver).children {
+                Children::Space(ids) => {
+                    for c in ids.iter().rev() {
+                        stack.push(Link::new(*c, l.source));
+                    }
+                }
+                _ => out.push(l),
+            }
+        }
+        out
     }
 
     fn split_space(&mut self, e: ElemId) -> [ElemId; 4] {
@@ -597,10 +619,10 @@ impl Solver<'_> {
         Some(kids.into_iter().map(|c| (c, src)).collect())
     }
 
-    fn refine_space(&mut self, k: ElemId, src: Source) -> Option<Vec<(ElemId, Source)>> {
+    fn refine_space(&mut self, k: ElemId, src: Source, emitter_first: bool) -> Option<Vec<(ElemId, Source)>> {
         let recv_first = match src {
             Source::Light(_) => true,
-            Source::Element(l) => self.h.get(k).area >= self.h.get(l).area,
+            Source::Element(l) => !emitter_first && self.h.get(k).area >= self.h.get(l).area,
         };
         let try_recv = |s: &mut Self| {
             s.receiver_children(k, false)
@@ -703,70 +725,6 @@ impl Solver<'_> {
     }
 
     fn finish_stats(&mut self) -> Stats {
-        if std::env::var("STHR_DEBUG").is_ok() {
-            let mut sums = vec![0.0; self.h.elements.len()];
-            for l in &self.links {
-                if let Source::Element(_) = l.source {
-                    sums[l.receiver as usize] += l.coef[0][0];
-                }
-            }
-            let mut mx: f64 = 0.0;
-            let mut mn: f64 = 9.0;
-            for (i, e) in self.h.elements.iter().enumerate() {
-                if e.children != Children::None {
-                    continue;
-                }
-                let mut s = 0.0;
-                let mut id = i as u32;
-                loop {
-                    s += sums[id as usize];
-                    let p = self.h.get(id).parent;
-                    if p == u32::MAX {
-                        break;
-                    }
-                    id = p;
-                }
-                mx = mx.max(s);
-                mn = mn.min(s);
-            }
-            eprintln!("row sums {mn} .. {mx}");
-            for (i, e) in self.h.elements.iter().enumerate() {
-                if e.children != Children::None {
-                    continue;
-                }
-                let mut s = 0.0;
-                let mut id = i as u32;
-                let mut chain = vec![];
-                loop {
-                    s += sums[id as usize];
-                    chain.push(id);
-                    let p = self.h.get(id).parent;
-                    if p == u32::MAX {
-                        break;
-                    }
-                    id = p;
-                }
-                if s > 1.3 {
-                    for c in chain {
-                        for l in &self.links {
-                            if l.receiver == c {
-                                if let Source::Element(em) = l.source {
-                                    let x = self.h.get(em);
-                                    eprintln!(
-                                        "recv {c} patch {} <- elem {em} patch {} {:?} F {}",
-                                        self.h.get(c).patch,
-                                        x.patch,
-                                        x.region,
-                                        l.coef[0][0]
-                                    );
-                                }
-                            }
-                        }
-                    }
-                    break;
-                }
-            }
-        }
         let mut s = std::mem::take(&mut self.stats);
         s.elements = self.h.elements.len();
         s.leaves = self.h.leaf_count();
@@ -781,12 +739,5 @@ impl Solver<'_> {
         s.element_bytes = (self.h.elements.len() * ELEMENT_BYTES) as u64;
         s.link_bytes = self.links.iter().map(link_bytes).sum::<usize>() as u64;
         s
-    }
-}
-
-impl Link {
-    /// Light links keep their largest direct reflected radiance in the last control slot.
-    fn light_err_direct(&self) -> f64 {
-        self.control.last().map_or(0.0, |v| f64::from(*v))
     }
 }

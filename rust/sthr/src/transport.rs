@@ -211,6 +211,14 @@ impl LightTrack {
     }
 }
 
+/// Distance from the centre of region `ra` to the plane of the emitter face `fb`: the scale on
+/// which the point-to-emitter form factor varies across the receiver.
+fn region_distance(fa: &PlacedFace, ra: &Region, fb: &PlacedFace, _rb: &Region) -> f64 {
+    let (pa, na) = fa.polygon(ra);
+    let ca = pa[..na].iter().copied().sum::<DVec3>() / na as f64;
+    fb.normal.dot(ca - fb.p[0]).abs()
+}
+
 /// Per-object data needed by the kernels.
 #[derive(Debug, Clone)]
 pub struct ObjectInfo {
@@ -439,6 +447,41 @@ impl Transport {
         }
     }
 
+    /// Receiver quadrature points of a region. A quad region is cut into cells (up to 4 per
+    /// side) so that cells are near-square and no larger than twice their distance `dist` to the
+    /// emitter: the integrand F(x) varies on the scale of that distance, and the tensor Gauss rule
+    /// in each cell keeps its accuracy whatever the element's aspect ratio or closeness.
+    /// Weights sum to 1.
+    fn receiver_points(&self, face: &PlacedFace, region: &Region, dist: f64) -> Vec<(DVec3, f64)> {
+        let rule = self.rule(region);
+        let Region::Quad { u0, u1, v0, v1 } = *region else {
+            return face.sample_points(region, rule).collect();
+        };
+        let (poly, _) = face.polygon(region);
+        let lu = 0.5 * ((poly[1] - poly[0]).length() + (poly[2] - poly[3]).length());
+        let lv = 0.5 * ((poly[3] - poly[0]).length() + (poly[2] - poly[1]).length());
+        let cells = |a: f64, b: f64| {
+            let by_aspect = if b > 0.0 { (a / b).round() } else { 1.0 };
+            let by_distance = if dist > 0.0 { (a / (2.0 * dist)).ceil() } else { 1.0 };
+            by_aspect.max(by_distance).clamp(1.0, 4.0) as usize
+        };
+        let (nu, nv) = (cells(lu, lv), cells(lv, lu));
+        let mut out = Vec::with_capacity(nu * nv * rule.points.len());
+        let w_cell = 1.0 / (nu * nv) as f64;
+        for i in 0..nu {
+            for j in 0..nv {
+                let cell = Region::Quad {
+                    u0: u0 + (u1 - u0) * i as f64 / nu as f64,
+                    u1: u0 + (u1 - u0) * (i + 1) as f64 / nu as f64,
+                    v0: v0 + (v1 - v0) * j as f64 / nv as f64,
+                    v1: v0 + (v1 - v0) * (j + 1) as f64 / nv as f64,
+                };
+                out.extend(face.sample_points(&cell, rule).map(|(x, w)| (x, w * w_cell)));
+            }
+        }
+        out
+    }
+
     fn vis_rule(&self, region: &Region) -> &Rule2 {
         if region.is_tri() {
             &self.tri_vis
@@ -622,7 +665,8 @@ impl Transport {
         let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
         let vis = self.visibility.at(t);
         let mut g = 0.0;
-        for (x, w) in fk.sample_points(&ek.region, self.rule(&ek.region)) {
+        let dist = region_distance(&fk, &ek.region, &fl, &el.region);
+        for (x, w) in self.receiver_points(&fk, &ek.region, dist) {
             g += w * self.point_to_element(
                 x,
                 fk.normal,
@@ -747,7 +791,7 @@ impl Transport {
             let f = self.place(ek.patch, t);
             let vis = self.visibility.at(t);
             let mut acc = [0.0; 3];
-            for (x, w) in f.sample_points(&ek.region, self.rule(&ek.region)) {
+            for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY) {
                 let v = self.light_at(li, x, f.normal, t, recv, vis.as_ref());
                 for c in 0..3 {
                     acc[c] += w * v[c];
