@@ -44,7 +44,7 @@ pub mod visibility;
 pub use error::{Error, Result};
 pub use output::Solution;
 pub use progress::Progress;
-pub use scene::{FrameRange, Light, LightKind, Mesh, Object, Scene};
+pub use scene::{FrameRange, Light, LightKind, Mesh, Object, Scene, ValidationReport};
 pub use settings::{Method, Settings};
 pub use solve::solve;
 pub use stats::Stats;

@@ -4,11 +4,7 @@
 /// (both frames × corners × 3), on the channel mean: (L1, L2) per frame.
 #[must_use]
 pub fn relative_errors(a: &[f32], reference: &[f32], frames: usize) -> Vec<(f64, f64)> {
-    let per = if frames == 0 {
-        0
-    } else {
-        reference.len() / frames
-    };
+    let per = reference.len().checked_div(frames).unwrap_or(0);
     (0..frames)
         .map(|f| {
             let (mut d1, mut r1, mut d2, mut r2) = (0.0, 0.0, 0.0, 0.0);
@@ -38,11 +34,7 @@ pub fn relative_errors(a: &[f32], reference: &[f32], frames: usize) -> Vec<(f64,
 /// Flicker Φ_f = Σ|ΔB_f − ΔB_ref,f| / Σ|B_ref(t_f)| between consecutive frames (channel mean).
 #[must_use]
 pub fn flicker(a: &[f32], reference: &[f32], frames: usize) -> Vec<f64> {
-    let per = if frames == 0 {
-        0
-    } else {
-        reference.len() / frames
-    };
+    let per = reference.len().checked_div(frames).unwrap_or(0);
     let lum =
         |v: &[f32], i: usize| (f64::from(v[i]) + f64::from(v[i + 1]) + f64::from(v[i + 2])) / 3.0;
     (0..frames.saturating_sub(1))

@@ -38,7 +38,8 @@ impl Trs {
         let (c0, c1, c2) = (col(0), col(1), col(2));
         let (n0, n1, n2) = (c0.length(), c1.length(), c2.length());
         let nmax = n0.max(n1).max(n2);
-        if !(nmax > 0.0)
+        if nmax.is_nan()
+            || nmax <= 0.0
             || n0 < 1e-12 * nmax.max(1.0)
             || n1 < 1e-12 * nmax.max(1.0)
             || n2 < 1e-12 * nmax.max(1.0)
@@ -250,10 +251,14 @@ mod tests {
     fn shear_and_singular_are_rejected() {
         let mut m = IDENTITY;
         m[0][1] = 0.5;
-        assert!(Trs::from_matrix(&m).unwrap_err().contains("shear"));
+        assert!(Trs::from_matrix(&m)
+            .expect_err("must be rejected")
+            .contains("shear"));
         let mut m = IDENTITY;
         m[1][1] = 0.0;
-        assert!(Trs::from_matrix(&m).unwrap_err().contains("singular"));
+        assert!(Trs::from_matrix(&m)
+            .expect_err("must be rejected")
+            .contains("singular"));
     }
 
     #[test]

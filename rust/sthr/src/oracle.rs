@@ -29,7 +29,7 @@ pub enum Verdict {
 /// Decide from the errors e(c, m), stored control-point major (`err[c * nt + m]`).
 #[must_use]
 pub fn decide(max_err: f64, err: &[f64], nc: usize, nt: usize, eps: f64) -> Verdict {
-    if !(max_err > eps) {
+    if max_err.is_nan() || max_err <= eps {
         return Verdict::Keep;
     }
     if nt <= 1 {
@@ -58,26 +58,24 @@ pub fn decide(max_err: f64, err: &[f64], nc: usize, nt: usize, eps: f64) -> Verd
 
 /// Errors of an element-to-element link from its cached control form factors.
 ///
-/// `s_recv` and `s_emit` are the normalised positions of the control times in the receiver's and
-/// the emitter's intervals. `control[c * nf + m]` holds F(x_c, τ_m) (nf = 1 when the kernel is
-/// constant in time). Returns ‖e‖∞ (largest channel) and the channel-summed signed errors.
+/// `s_recv` holds the normalised positions of the control times in the receiver's interval and
+/// `emit_at` the emitter's radiance at those times, taken from the finest levels of its subtree
+/// (so the error sees variation that the emitter's own coefficients average out).
+/// `control[c * nf + m]` holds F(x_c, τ_m) (nf = 1 when the kernel is constant in time).
+/// Returns ‖e‖∞ (largest channel) and the channel-summed signed errors.
 #[must_use]
 pub fn element_errors(
     matrix: &Mat,
     b_emit: &Rgb,
+    emit_at: &[[f64; 3]],
     rho: [f64; 3],
     order: usize,
     control: &[f32],
     nc: usize,
     s_recv: &[f64],
-    s_emit: &[f64],
-) -> (f64, Vec<f64>, f64) {
+) -> (f64, Vec<f64>) {
     let nt = s_recv.len();
-    let nf = if nc == 0 {
-        1
-    } else {
-        (control.len() / nc).max(1)
-    };
+    let nf = control.len().checked_div(nc).unwrap_or(1).max(1);
     let mut lambda = [[0.0; 3]; 3];
     for ch in 0..3 {
         for i in 0..order {
@@ -86,28 +84,23 @@ pub fn element_errors(
     }
     let mut err = vec![0.0; nc * nt];
     let mut max_err: f64 = 0.0;
-    let mut max_val: f64 = 0.0;
     for m in 0..nt {
         let mut pred = [0.0; 3];
-        let mut emit = [0.0; 3];
         for ch in 0..3 {
             pred[ch] = (0..order).map(|i| lambda[ch][i] * phi(i, s_recv[m])).sum();
-            emit[ch] = (0..order).map(|j| b_emit[ch][j] * phi(j, s_emit[m])).sum();
         }
         for c in 0..nc {
             let f = f64::from(control[c * nf + m.min(nf - 1)]);
             let mut sum = 0.0;
             for ch in 0..3 {
-                let direct = rho[ch] * emit[ch] * f;
-                let e = rho[ch] * pred[ch] - direct;
+                let e = rho[ch] * (pred[ch] - emit_at[m][ch] * f);
                 max_err = max_err.max(e.abs());
-                max_val = max_val.max(direct.abs());
                 sum += e;
             }
             err[c * nt + m] = sum;
         }
     }
-    (max_err, err, max_val)
+    (max_err, err)
 }
 
 #[cfg(test)]

@@ -118,7 +118,13 @@ impl Solution {
     /// at time t, from the polynomials of the leaves on either side (the seed's temporal
     /// discontinuity J = |right − left| / mean).
     #[must_use]
-    pub fn limits(&self, object: usize, face: usize, uv: [f64; 2], t: f64) -> Option<([f64; 3], [f64; 3])> {
+    pub fn limits(
+        &self,
+        object: usize,
+        face: usize,
+        uv: [f64; 2],
+        t: f64,
+    ) -> Option<([f64; 3], [f64; 3])> {
         let patch = *self.patch_of.get(object)?.get(face)?;
         if patch == u32::MAX || self.parts.len() != 1 {
             return None;
@@ -156,7 +162,9 @@ impl Solution {
                 let el = h.get(id);
                 match el.children {
                     crate::hierarchy::Children::Space(ids) => stack.extend(ids),
-                    crate::hierarchy::Children::Time(ids) => stack.push(ids[el.interval.child_of(t, tr.clock.duration)]),
+                    crate::hierarchy::Children::Time(ids) => {
+                        stack.push(ids[el.interval.child_of(t, tr.clock.duration)])
+                    }
                     crate::hierarchy::Children::None => {
                         let s = tr.clock.s(el.interval, t);
                         for ch in 0..3 {
@@ -192,7 +200,9 @@ impl Solution {
                 let el = h.get(id);
                 match el.children {
                     crate::hierarchy::Children::Space(ids) => stack.extend(ids),
-                    crate::hierarchy::Children::Time(ids) => stack.push(ids[el.interval.child_of(t, tr.clock.duration)]),
+                    crate::hierarchy::Children::Time(ids) => {
+                        stack.push(ids[el.interval.child_of(t, tr.clock.duration)])
+                    }
                     crate::hierarchy::Children::None => {
                         let s = tr.clock.s(el.interval, t);
                         for ch in 0..3 {

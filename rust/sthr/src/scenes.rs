@@ -127,7 +127,11 @@ pub fn polar_disk_mesh(r: f64, rings: usize, sectors: usize, facing_up: bool) ->
             }
         }
     }
-    Mesh { positions, face_sizes, face_indices }
+    Mesh {
+        positions,
+        face_sizes,
+        face_indices,
+    }
 }
 
 fn rotation_x(angle: f64, t: [f64; 3]) -> Matrix4 {

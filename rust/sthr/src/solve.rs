@@ -69,7 +69,13 @@ impl Link {
 /// Approximate bytes of one element and one link (for statistics and the memory budget).
 const ELEMENT_BYTES: usize = std::mem::size_of::<Element>();
 fn link_bytes(l: &Link) -> usize {
-    std::mem::size_of::<Link>() + l.control.len() * 4
+    // Links not yet computed are counted with a typical control cache (9 points × 5 times).
+    std::mem::size_of::<Link>()
+        + if l.control.is_empty() {
+            45
+        } else {
+            l.control.len()
+        } * 4
 }
 
 struct Solver<'a> {
@@ -366,8 +372,8 @@ impl Solver<'_> {
                 links.push(Link::new(rk, Source::Element(rl)));
             }
         }
-        self.compute(&mut links);
         self.check_memory(&links)?;
+        self.compute(&mut links, "linking")?;
         // Radiance scale: the brightest first-bounce reflected radiance (time mean) of any
         // face; the threshold ε is relative to it. Only if nothing is lit, the brightest emission.
         let order = self.h.order;
@@ -378,14 +384,21 @@ impl Solver<'_> {
             for ch in 0..3 {
                 let v = match l.source {
                     Source::Light(_) => l.coef[ch][0],
-                    Source::Element(e) => (0..order).map(|j| l.coef[0][j] * self.h.get(e).b[ch][j]).sum(),
+                    Source::Element(e) => (0..order)
+                        .map(|j| l.coef[0][j] * self.h.get(e).b[ch][j])
+                        .sum(),
                 };
                 g[ch] += rho[ch] * v;
             }
         }
         let mut scale = first.iter().flatten().copied().fold(0.0, f64::max);
         if scale <= 0.0 {
-            scale = self.h.elements.iter().flat_map(|e| e.emission.iter().map(|c| c[0].abs())).fold(0.0, f64::max);
+            scale = self
+                .h
+                .elements
+                .iter()
+                .flat_map(|e| e.emission.iter().map(|c| c[0].abs()))
+                .fold(0.0, f64::max);
         }
         self.scale = scale;
         self.links = links;
@@ -393,13 +406,18 @@ impl Solver<'_> {
     }
 
     /// Compute transfers of new links in parallel (pure functions of the hierarchy).
-    fn compute(&self, links: &mut [Link]) {
+    fn compute(&self, links: &mut [Link], label: &str) -> Result<()> {
         let tr = &self.tr;
         let h = &self.h;
-        links
-            .par_iter_mut()
-            .with_min_len(4)
-            .for_each(|l| match l.source {
+        let total = links.len();
+        let done = std::sync::atomic::AtomicUsize::new(0);
+        let progress = self.progress;
+        links.par_iter_mut().with_min_len(4).for_each(|l| {
+            // Cancel promptly: once asked, the remaining links are skipped.
+            if progress.is_cancelled() {
+                return;
+            }
+            match l.source {
                 Source::Element(e) => {
                     let t = tr.element_transfer(h, l.receiver, e);
                     l.coef = t.matrix;
@@ -410,11 +428,15 @@ impl Solver<'_> {
                     l.coef = t.vector;
                     l.light_err = t.max_err;
                     l.n_times = t.n_times as u8;
-                    // Store errors, then the direct maximum in the last slot for the scale.
                     l.control = t.errors.iter().map(|v| *v as f32).collect();
-                    l.control.push(t.max_direct as f32);
                 }
-            });
+            }
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            if n % 512 == 0 {
+                progress.set_phase(format!("{label}: {n}/{total} links"));
+            }
+        });
+        progress.check()
     }
 
     fn check_memory(&self, new_links: &[Link]) -> Result<()> {
@@ -444,7 +466,7 @@ impl Solver<'_> {
         match l.source {
             Source::Light(_) => {
                 let nt = usize::from(l.n_times);
-                let errs: Vec<f64> = l.control[..l.control.len() - 1].iter().map(|v| f64::from(*v)).collect();
+                let errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
                 decide(l.light_err, &errs, nc, nt, eps)
             }
@@ -453,9 +475,12 @@ impl Solver<'_> {
                 let clock = &self.tr.clock;
                 let times = clock.control_times(ek.interval);
                 let s_recv: Vec<f64> = times.iter().map(|t| clock.s(ek.interval, *t)).collect();
-                let s_emit: Vec<f64> = times.iter().map(|t| clock.s(el.interval, *t)).collect();
+                let emit_at: Vec<[f64; 3]> =
+                    times.iter().map(|t| self.fine_value(e, *t, 3)).collect();
                 let nc = self.tr.control_points(&ek.region).len();
-                let (max_err, errs, _) = element_errors(&l.coef, &el.b, rho, order, &l.control, nc, &s_recv, &s_emit);
+                let (max_err, errs) = element_errors(
+                    &l.coef, &el.b, &emit_at, rho, order, &l.control, nc, &s_recv,
+                );
                 // The direct value uses the emitter's mean radiance; where the emitter is already
                 // subdivided, its children's spread bounds the error of that mean.
                 let mut spread: f64 = 0.0;
@@ -463,7 +488,8 @@ impl Solver<'_> {
                     for c in ids {
                         let bc = &self.h.get(c).b;
                         for ch in 0..3 {
-                            spread = spread.max(rho[ch] * l.coef[0][0] * (bc[ch][0] - el.b[ch][0]).abs());
+                            spread = spread
+                                .max(rho[ch] * l.coef[0][0] * (bc[ch][0] - el.b[ch][0]).abs());
                         }
                     }
                 }
@@ -500,7 +526,9 @@ impl Solver<'_> {
                 // A space verdict never falls back to time: errors that do not vary in time are
                 // not reduced by a time split (and a static scene must never split in time).
                 let out = match v {
-                    Verdict::Time => self.refine_time(recv, src).or_else(|| self.refine_space(recv, src, false)),
+                    Verdict::Time => self
+                        .refine_time(recv, src)
+                        .or_else(|| self.refine_space(recv, src, false)),
                     Verdict::Emitter => self.refine_space(recv, src, true),
                     _ => self.refine_space(recv, src, false),
                 };
@@ -512,7 +540,12 @@ impl Solver<'_> {
             // Links stay at space leaves of their receivers: a link whose receiver was split in
             // space moves to the four children, so that every element's links are computed over
             // that element itself and a closed uniform enclosure stays exact at any threshold.
-            let split: Vec<bool> = self.h.elements.iter().map(|e| matches!(e.children, Children::Space(_))).collect();
+            let split: Vec<bool> = self
+                .h
+                .elements
+                .iter()
+                .map(|e| matches!(e.children, Children::Space(_)))
+                .collect();
             for (i, l) in self.links.iter().enumerate() {
                 if !dead[i] && split[l.receiver as usize] {
                     dead[i] = true;
@@ -525,8 +558,8 @@ impl Solver<'_> {
             }
             changed = true;
             let mut fresh = fresh;
-            self.compute(&mut fresh);
             self.check_memory(&fresh)?;
+            self.compute(&mut fresh, "refining")?;
             let mut idx = 0;
             self.links.retain(|_| {
                 let keep = !dead[idx];
@@ -539,6 +572,33 @@ impl Solver<'_> {
             pending = (start..self.links.len()).collect();
         }
         Ok(changed)
+    }
+
+    /// Radiance of element `id` at time t from the finest levels of its subtree, down to `depth`
+    /// levels: time children by the child holding t, space children by their area-weighted mean.
+    fn fine_value(&self, id: ElemId, t: f64, depth: u32) -> [f64; 3] {
+        let el = self.h.get(id);
+        match el.children {
+            Children::Time(ids) if depth > 0 => self.fine_value(
+                ids[el.interval.child_of(t, self.tr.clock.duration)],
+                t,
+                depth - 1,
+            ),
+            Children::Space(ids) if depth > 0 => {
+                let mut out = [0.0; 3];
+                let mut area = 0.0;
+                for c in ids {
+                    let a = self.h.get(c).area;
+                    let v = self.fine_value(c, t, depth - 1);
+                    for ch in 0..3 {
+                        out[ch] += a * v[ch];
+                    }
+                    area += a;
+                }
+                out.map(|v| if area > 0.0 { v / area } else { 0.0 })
+            }
+            _ => self.tr.eval(&self.h, id, t),
+        }
     }
 
     /// Replace links whose receiver has space children by links to those children (recursively).
@@ -619,7 +679,12 @@ impl Solver<'_> {
         Some(kids.into_iter().map(|c| (c, src)).collect())
     }
 
-    fn refine_space(&mut self, k: ElemId, src: Source, emitter_first: bool) -> Option<Vec<(ElemId, Source)>> {
+    fn refine_space(
+        &mut self,
+        k: ElemId,
+        src: Source,
+        emitter_first: bool,
+    ) -> Option<Vec<(ElemId, Source)>> {
         let recv_first = match src {
             Source::Light(_) => true,
             Source::Element(l) => !emitter_first && self.h.get(k).area >= self.h.get(l).area,

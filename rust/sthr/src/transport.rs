@@ -51,27 +51,55 @@ impl Clock {
         let (a, b) = self.bounds(iv);
         (t - a) / (b - a)
     }
-    /// Gauss nodes in time over `iv`, weights summing to 1.
+    /// Frames covered by an interval.
     #[must_use]
-    pub fn nodes(&self, iv: Interval, rule: &Rule1) -> Vec<(f64, f64)> {
+    pub fn frames_in(&self, iv: Interval) -> f64 {
+        let (a, b) = self.bounds(iv);
+        (b - a) * self.fps
+    }
+
+    /// Composite Gauss nodes in time over `iv`, weights summing to 1: the interval is cut into
+    /// S = clamp(⌈frames / frames_per_segment⌉, 1, max_segments) equal segments, each with the
+    /// rule. Motion and lights are only known per frame, so a long interval needs nodes spread
+    /// over its frames: a few nodes over hundreds of frames would alias a sweeping spotlight.
+    #[must_use]
+    pub fn nodes(
+        &self,
+        iv: Interval,
+        rule: &Rule1,
+        frames_per_segment: f64,
+        max_segments: usize,
+    ) -> Vec<(f64, f64)> {
         if let Some(t) = self.fixed {
             return vec![(t, 1.0)];
         }
         let (a, b) = self.bounds(iv);
-        rule.nodes
-            .iter()
-            .zip(&rule.weights)
-            .map(|(s, w)| (a + s * (b - a), *w))
-            .collect()
+        let segments = ((self.frames_in(iv) / frames_per_segment).ceil() as usize)
+            .clamp(1, max_segments.max(1));
+        let h = (b - a) / segments as f64;
+        let mut out = Vec::with_capacity(segments * rule.nodes.len());
+        for k in 0..segments {
+            let a0 = a + k as f64 * h;
+            for (s, w) in rule.nodes.iter().zip(&rule.weights) {
+                out.push((a0 + s * h, w / segments as f64));
+            }
+        }
+        out
     }
-    /// Oracle control times over `iv`.
+
+    /// Oracle control times over `iv`: n equally spaced times including both ends, with
+    /// n = clamp(frames / 8, 5, 17) (theory §3.2: more samples for longer intervals); n = 5 gives
+    /// {0, ¼, ½, ¾, 1}. None of them is a node of the even Gauss rules used for the matrices.
     #[must_use]
     pub fn control_times(&self, iv: Interval) -> Vec<f64> {
         if let Some(t) = self.fixed {
             return vec![t];
         }
         let (a, b) = self.bounds(iv);
-        CONTROL_TIMES.iter().map(|s| a + s * (b - a)).collect()
+        let n = ((self.frames_in(iv) / 8.0).round() as usize).clamp(CONTROL_TIMES.len(), 17);
+        (0..n)
+            .map(|j| a + (b - a) * j as f64 / (n - 1) as f64)
+            .collect()
     }
     /// Middle of an interval.
     #[must_use]
@@ -219,6 +247,9 @@ fn region_distance(fa: &PlacedFace, ra: &Region, fb: &PlacedFace, _rb: &Region) 
     fb.normal.dot(ca - fb.p[0]).abs()
 }
 
+/// Swept world boxes of one object: per dyadic level, per interval index.
+type SweptLevels = Vec<Vec<(DVec3, DVec3)>>;
+
 /// Per-object data needed by the kernels.
 #[derive(Debug, Clone)]
 pub struct ObjectInfo {
@@ -257,7 +288,7 @@ pub struct Transport {
     time_rule: Rule1,
     far: f64,
     /// Swept world boxes of the moving objects: per object, per level, per index.
-    swept: Vec<Option<Vec<Vec<(DVec3, DVec3)>>>>,
+    swept: Vec<Option<SweptLevels>>,
     /// Shadow rays cast.
     pub rays: AtomicU64,
     /// Interaction matrices computed.
@@ -462,7 +493,11 @@ impl Transport {
         let lv = 0.5 * ((poly[3] - poly[0]).length() + (poly[2] - poly[1]).length());
         let cells = |a: f64, b: f64| {
             let by_aspect = if b > 0.0 { (a / b).round() } else { 1.0 };
-            let by_distance = if dist > 0.0 { (a / (2.0 * dist)).ceil() } else { 1.0 };
+            let by_distance = if dist > 0.0 {
+                (a / (2.0 * dist)).ceil()
+            } else {
+                1.0
+            };
             by_aspect.max(by_distance).clamp(1.0, 4.0) as usize
         };
         let (nu, nv) = (cells(lu, lv), cells(lv, lu));
@@ -476,7 +511,10 @@ impl Transport {
                     v0: v0 + (v1 - v0) * j as f64 / nv as f64,
                     v1: v0 + (v1 - v0) * (j + 1) as f64 / nv as f64,
                 };
-                out.extend(face.sample_points(&cell, rule).map(|(x, w)| (x, w * w_cell)));
+                out.extend(
+                    face.sample_points(&cell, rule)
+                        .map(|(x, w)| (x, w * w_cell)),
+                );
             }
         }
         out
@@ -706,7 +744,7 @@ impl Transport {
             None
         };
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
-        for (t, w) in self.clock.nodes(dom, &self.time_rule) {
+        for (t, w) in self.clock.nodes(dom, &self.time_rule, 4.0, 8) {
             let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t));
             if g == 0.0 {
                 continue;
@@ -805,7 +843,7 @@ impl Transport {
         } else {
             None
         };
-        for (t, w) in self.clock.nodes(ek.interval, &self.time_rule) {
+        for (t, w) in self.clock.nodes(ek.interval, &self.time_rule, 2.0, 32) {
             let v = const_val.unwrap_or_else(|| eval_mean(t));
             let s = self.clock.s(ek.interval, t);
             for c in 0..3 {
