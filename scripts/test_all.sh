@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# The README's test command: install what the tests need, then run every test of the project.
+#   1. scripts/setup_env.sh: apt libraries for bpy, .venv with maturin/numpy/pytest/bpy/usd-core,
+#      the sthr Python module built and installed, its wheel copied into the add-on;
+#   2. Rust: rustfmt check, clippy -D warnings, unit and integration tests (release profile);
+#   3. Python: the module's tests (tests/python) and the headless Blender tests (tests/blender).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+say() { printf '\n[test_all] %s\n' "$*"; }
+
+say "setting up the environment"
+bash scripts/setup_env.sh
+
+say "cargo fmt --check"
+cargo fmt --all --check
+
+say "cargo clippy (-D warnings)"
+cargo clippy --release -p sthr -p sthr-cli --all-targets -- -D warnings
+cargo clippy --release -p sthr-python -- -D warnings
+
+say "cargo test (solver and CLI)"
+cargo test --release -p sthr -p sthr-cli
+
+say "pytest (module, Blender add-on)"
+set +e
+.venv/bin/python -m pytest -q tests/python tests/blender
+rc=$?
+set -e
+if [[ $rc -eq 5 ]]; then
+  echo "[test_all] pytest collected no tests: that is a failure here" >&2
+  exit 1
+fi
+exit $rc
