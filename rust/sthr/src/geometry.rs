@@ -156,6 +156,8 @@ pub struct Patch {
     pub rho: [f64; 3],
     /// Emitted radiance per channel (before the object's emission scale).
     pub emission: [f64; 3],
+    /// Emits and receives on both sides.
+    pub two_sided: bool,
 }
 
 /// A face placed in the world at one time.

@@ -91,7 +91,8 @@ pub struct Object {
     pub emission_scale: Vec<f64>,
     /// world_from_object per frame (1 entry = static).
     pub world_from_object: Vec<Matrix4>,
-    /// Faces emit and receive on both sides (default: front side only, counter-clockwise).
+    /// Faces emit and receive on both sides with one radiance, like a thin sheet (default: front
+    /// side only, counter-clockwise).
     #[serde(default)]
     pub two_sided: bool,
 }

@@ -333,7 +333,15 @@ impl Solver<'_> {
                 break;
             }
             refined_last = false;
-            if since > 0.5 * self.eps {
+            // Re-refine once the radiance has changed by half the threshold of its own size
+            // (the oracle's verdicts move with B; re-judging every iteration would be wasted).
+            let b_max = self
+                .h
+                .elements
+                .iter()
+                .flat_map(|e| e.b.iter().map(|c| c[0]))
+                .fold(self.scale, f64::max);
+            if since > 0.5 * self.settings.threshold * b_max {
                 since = 0.0;
                 let t = Instant::now();
                 self.phase(&format!("iteration {}: refining", iter + 1), frame_of);

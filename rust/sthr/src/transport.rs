@@ -373,6 +373,7 @@ impl Transport {
                     n: n as u8,
                     rho: obj.reflectance[fi],
                     emission: obj.emission[fi],
+                    two_sided: obj.two_sided,
                 });
             }
             if lo.x.is_finite() {
@@ -650,7 +651,10 @@ impl Transport {
         if pk == pl {
             return true;
         }
-        if self.patches[pk as usize].motion != self.patches[pl as usize].motion {
+        if self.patches[pk as usize].motion != self.patches[pl as usize].motion
+            || self.patches[pk as usize].two_sided
+            || self.patches[pl as usize].two_sided
+        {
             return false;
         }
         let t = self.clock.mid(Interval::ROOT);
@@ -675,7 +679,15 @@ impl Transport {
         vis: &dyn VisibilityAt,
     ) -> f64 {
         let (poly, count) = emitter.polygon(region);
-        let f = point_to_polygon(x, n, &poly[..count], emitter.normal, false);
+        let (rp, ep) = (
+            &self.patches[recv_patch as usize],
+            &self.patches[emit_patch as usize],
+        );
+        let mut f = point_to_polygon(x, n, &poly[..count], emitter.normal, ep.two_sided);
+        if rp.two_sided {
+            // A thin two-sided receiver gathers from both hemispheres.
+            f += point_to_polygon(x, -n, &poly[..count], emitter.normal, ep.two_sided);
+        }
         if f <= 0.0 {
             return 0.0;
         }
@@ -795,10 +807,20 @@ impl Transport {
         n: DVec3,
         t: f64,
         recv: (u32, u32),
+        two_sided: bool,
         vis: &dyn VisibilityAt,
     ) -> [f64; 3] {
-        let Some((v, target)) = self.lights[li].gathered_at(x, n, t, self.clock.fps, self.far)
-        else {
+        let light = &self.lights[li];
+        let found = light
+            .gathered_at(x, n, t, self.clock.fps, self.far)
+            .or_else(|| {
+                if two_sided {
+                    light.gathered_at(x, -n, t, self.clock.fps, self.far)
+                } else {
+                    None
+                }
+            });
+        let Some((v, target)) = found else {
             return [0.0; 3];
         };
         self.rays.fetch_add(1, Ordering::Relaxed);
@@ -830,7 +852,7 @@ impl Transport {
             let vis = self.visibility.at(t);
             let mut acc = [0.0; 3];
             for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY) {
-                let v = self.light_at(li, x, f.normal, t, recv, vis.as_ref());
+                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
@@ -868,7 +890,7 @@ impl Transport {
             let s = self.clock.s(ek.interval, t);
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = self.light_at(li, x, f.normal, t, recv, vis.as_ref());
+                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
                     let pred: f64 = (0..self.order).map(|i| vector[ch][i] * phi(i, s)).sum();

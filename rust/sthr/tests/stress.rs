@@ -1,0 +1,406 @@
+//! Stress and robustness: determinism across thread counts, scale and placement invariance,
+//! reflectance near 1, extreme motion, degenerate meshes, dark scenes, the memory budget, and
+//! property tests on random small scenes and on the scene parser.
+
+use proptest::prelude::*;
+use sthr::scene::{translation, Matrix4, Scene, IDENTITY};
+use sthr::scenes::{self, box_mesh, quad_mesh};
+use sthr::{solve, Error, Progress, Settings, Solution};
+
+fn run(scene: &Scene, settings: &Settings) -> Solution {
+    solve(scene, settings, &Progress::new()).expect("solve")
+}
+
+fn all_radiance(s: &Solution) -> Vec<f32> {
+    (0..s.object_count())
+        .flat_map(|o| s.corner_radiance(o).to_vec())
+        .collect()
+}
+
+/// Identical output (bit for bit) for 1 and 2 threads: work is parallel, splits and sums are
+/// applied in link order.
+#[test]
+fn one_and_two_threads_agree_exactly() {
+    for scene in [scenes::spots(40), scenes::cornell(12)] {
+        let a = run(
+            &scene,
+            &Settings {
+                threads: 1,
+                ..Settings::default()
+            },
+        );
+        let b = run(
+            &scene,
+            &Settings {
+                threads: 2,
+                ..Settings::default()
+            },
+        );
+        assert_eq!(all_radiance(&a), all_radiance(&b));
+        assert_eq!(
+            (a.stats.elements, a.stats.links, a.stats.shadow_rays),
+            (b.stats.elements, b.stats.links, b.stats.shadow_rays)
+        );
+    }
+}
+
+fn scaled(scene: &Scene, s: f64, offset: [f64; 3]) -> Scene {
+    let mut out = scene.clone();
+    for o in &mut out.objects {
+        for m in &mut o.world_from_object {
+            let mut r = *m;
+            for i in 0..3 {
+                for j in 0..4 {
+                    r[i][j] = s * m[i][j];
+                }
+                r[i][3] += offset[i];
+            }
+            *m = r;
+        }
+    }
+    out
+}
+
+/// The same scene at scale 1e-3, 1 and 1e4, and moved 1e4 from the origin, gives the same
+/// radiance within 1e-3 (radiance is scale-invariant; every tolerance inside the solver is
+/// relative to the scene's size).
+#[test]
+fn scale_and_placement_invariance() {
+    let base = scenes::cornell(4);
+    let reference = all_radiance(&run(&base, &Settings::default()));
+    let peak = reference.iter().copied().fold(0.0f32, f32::max);
+    for (s, off) in [(1e-3, [0.0; 3]), (1e4, [0.0; 3]), (1.0, [1e4, -1e4, 1e4])] {
+        let got = all_radiance(&run(&scaled(&base, s, off), &Settings::default()));
+        let worst = got
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst <= 1e-3 * peak,
+            "scale {s} offset {off:?}: worst difference {worst} (peak {peak})"
+        );
+    }
+}
+
+/// ρ = 0.99 in a closed box converges to Lₑ/(1 − ρ) = 100; the Jacobi error contracts by ρ per
+/// iteration (theory §7.3), so ≈ ln(1e-6)/ln(0.99) ≈ 1375 iterations.
+#[test]
+fn reflectance_near_one_converges() {
+    let scene = scenes::closed_box(0.99, 1.0);
+    let sol = run(
+        &scene,
+        &Settings {
+            tolerance: 1e-7,
+            max_iterations: 5000,
+            threshold: 0.2,
+            ..Settings::default()
+        },
+    );
+    assert!(sol.stats.converged, "{} iterations", sol.stats.iterations);
+    eprintln!("rho 0.99: {} iterations", sol.stats.iterations);
+    for v in sol.corner_radiance(0) {
+        assert!((f64::from(*v) - 100.0).abs() < 0.1, "{v}");
+    }
+}
+
+/// An object crossing the whole room within one frame, a rotation of more than 180° between two
+/// frames (the shorter arc is taken), a 1-frame and a 10 000-frame animation: finite results.
+#[test]
+fn extreme_motion() {
+    // Teleport across the room between frames 1 and 2.
+    let mut scene = scenes::cornell(3);
+    let last = scene.objects.len() - 1;
+    scene.objects[last].world_from_object = vec![
+        translation(0.05, 0.1, 0.0),
+        translation(0.7, 0.7, 0.0),
+        translation(0.05, 0.1, 0.0),
+    ];
+    let sol = run(&scene, &Settings::default());
+    assert!(all_radiance(&sol)
+        .iter()
+        .all(|v| v.is_finite() && *v >= 0.0));
+    // 270° about z between two frames: the interpolated pose at the middle is the shorter arc
+    // (−45°), not +135°.
+    let rot = |a: f64| -> Matrix4 {
+        let (s, c) = a.sin_cos();
+        [
+            [c, -s, 0.0, 0.5],
+            [s, c, 0.0, 0.5],
+            [0.0, 0.0, 1.0, 0.3],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    };
+    let m =
+        sthr::motion::RigidMotion::from_matrices(&[rot(0.0), rot(1.5 * std::f64::consts::PI)], 1.0);
+    let mid = m.at(0.5).matrix3;
+    let expect = glam::DMat3::from_rotation_z(-0.25 * std::f64::consts::PI);
+    assert!(mid.abs_diff_eq(expect, 1e-9), "{mid:?}");
+    let mut scene = scenes::cornell(2);
+    scene.objects[last].world_from_object = vec![rot(0.0), rot(1.5 * std::f64::consts::PI)];
+    assert!(all_radiance(&run(&scene, &Settings::default()))
+        .iter()
+        .all(|v| v.is_finite()));
+    // 1 and 10 000 frames.
+    let one = run(&scenes::cornell(1), &Settings::default());
+    assert_eq!(one.frames().count, 1);
+    let long = run(&scenes::cornell(10_000), &Settings::preview());
+    assert_eq!(long.corner_radiance(0).len(), 10_000 * 4 * 3);
+    assert!(all_radiance(&long)
+        .iter()
+        .all(|v| v.is_finite() && *v >= 0.0));
+}
+
+/// Higher-order bases may go negative where the light changes abruptly: such values are counted
+/// and clamped at output, and power stays balanced coefficient by coefficient.
+#[test]
+fn higher_order_negatives_are_counted_and_clamped() {
+    let mut scene = scenes::closed_box(0.5, 0.0);
+    let frames = 32;
+    scene.frames.count = frames;
+    scene.objects[0].emission[0] = [1.0; 3];
+    // A sharp pulse: on for 3 frames.
+    scene.objects[0].emission_scale = (0..frames)
+        .map(|f| if (14..17).contains(&f) { 1.0 } else { 0.0 })
+        .collect();
+    let sol = run(
+        &scene,
+        &Settings {
+            order: 3,
+            threshold: 0.5,
+            max_time_level: Some(1),
+            ..Settings::default()
+        },
+    );
+    assert!(
+        sol.stats.negative_clamped > 0,
+        "expected negative samples with M3 on a pulse"
+    );
+    assert!(all_radiance(&sol).iter().all(|v| *v >= 0.0));
+    // Power balance over the animation: the oracle bounds each link's error by ε·scale, so the
+    // imbalance of the time-integrated power stays below ε (the closed-box energy test's bound).
+    let settings = Settings {
+        order: 2,
+        threshold: 0.02,
+        max_time_level: Some(1),
+        min_area_fraction: 0.05,
+        ..Settings::default()
+    };
+    let sol = run(&scene, &settings);
+    let (mut e, mut a) = (0.0, 0.0);
+    for f in 0..frames {
+        let (ef, af) = sol.energy(f);
+        e += ef[0];
+        a += af[0];
+    }
+    assert!(
+        ((a - e) / e).abs() < settings.threshold,
+        "absorbed {a} vs emitted {e}"
+    );
+}
+
+/// Slivers, duplicate vertices, zero-area faces, non-manifold edges and flipped normals.
+#[test]
+fn degenerate_meshes() {
+    let mut scene = scenes::closed_box(0.5, 1.0);
+    let o = &mut scene.objects[0];
+    let base = o.mesh.positions.len() as u32;
+    // A sliver and a duplicate-vertex triangle inside the box, three faces on one edge, a flipped quad.
+    o.mesh.positions.extend([
+        [0.2, 0.2, 0.5],
+        [0.8, 0.2, 0.5],
+        [0.5, 0.2000001, 0.5],
+        [0.2, 0.2, 0.5],
+        [0.5, 0.5, 0.2],
+        [0.5, 0.5, 0.8],
+        [0.3, 0.7, 0.5],
+        [0.7, 0.7, 0.5],
+        [0.5, 0.3, 0.5],
+    ]);
+    for f in [
+        [base, base + 1, base + 2],
+        [base, base + 3, base + 1],
+        [base + 4, base + 5, base + 6],
+        [base + 4, base + 5, base + 7],
+        [base + 4, base + 5, base + 8],
+    ] {
+        o.mesh.face_sizes.push(3);
+        o.mesh.face_indices.extend(f);
+        o.reflectance.push([0.5; 3]);
+        o.emission.push([1.0; 3]);
+    }
+    let sol = run(&scene, &Settings::default());
+    assert!(
+        sol.stats.skipped_faces >= 1,
+        "the duplicate-vertex face has zero area"
+    );
+    assert!(all_radiance(&sol)
+        .iter()
+        .all(|v| v.is_finite() && *v >= 0.0));
+    // A flipped floor in an open scene receives nothing from a light above it.
+    let mut open = Scene::new(1, 1, 24.0);
+    open.add_object(
+        "floor_flipped",
+        quad_mesh([
+            [0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [1.0, 0.0, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    open.add_object(
+        "lamp",
+        quad_mesh([
+            [0.0, 0.0, 1.0],
+            [0.0, 1.0, 1.0],
+            [1.0, 1.0, 1.0],
+            [1.0, 0.0, 1.0],
+        ]),
+        [0.0; 3],
+        [1.0; 3],
+        vec![IDENTITY],
+    );
+    assert!(run(&open, &Settings::default())
+        .corner_radiance(0)
+        .iter()
+        .all(|v| *v == 0.0));
+    // Two-sided: the same flipped floor then gathers from its back: L = ρ·F = 0.5·0.19982.
+    open.objects[0].two_sided = true;
+    let sol = run(&open, &Settings::default());
+    let mean = sol
+        .corner_radiance(0)
+        .iter()
+        .map(|v| f64::from(*v))
+        .sum::<f64>()
+        / 12.0;
+    assert!(mean > 0.05, "two-sided floor must be lit: {mean}");
+}
+
+/// No lights, an all-black scene, a light inside a closed object: zeros, with no refinement.
+#[test]
+fn dark_scenes_cost_nothing() {
+    let mut scene = scenes::cornell(8);
+    for o in &mut scene.objects {
+        for e in &mut o.emission {
+            *e = [0.0; 3];
+        }
+    }
+    let sol = run(&scene, &Settings::default());
+    assert!(all_radiance(&sol).iter().all(|v| *v == 0.0));
+    assert_eq!(sol.stats.iterations, 0);
+    assert_eq!(sol.stats.space_splits + sol.stats.time_splits, 0);
+    // A point light inside a closed box inside a room: the room stays dark.
+    let mut scene = Scene::new(1, 4, 24.0);
+    scene.add_object(
+        "room",
+        box_mesh([0.0; 3], [4.0; 3], true),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "crate",
+        box_mesh([1.0; 3], [2.0; 3], false),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_light(sthr::Light {
+        name: "inside".into(),
+        kind: sthr::LightKind::Point,
+        position: vec![[1.5; 3]],
+        direction: vec![],
+        color: vec![[1.0; 3]],
+        intensity: vec![100.0],
+    });
+    let sol = run(&scene, &Settings::default());
+    assert!(sol.corner_radiance(0).iter().all(|v| *v == 0.0));
+}
+
+/// A solve that would exceed the memory budget stops with a clear error.
+#[test]
+fn memory_budget_stops_the_solve() {
+    match solve(
+        &scenes::spots(100),
+        &Settings {
+            memory_budget_mb: Some(2.0),
+            ..Settings::default()
+        },
+        &Progress::new(),
+    ) {
+        Err(e @ Error::MemoryBudget { .. }) => {
+            assert!(e.to_string().contains("memory budget"), "{e}")
+        }
+        other => panic!(
+            "expected a memory budget error, got {:?}",
+            other.map(|s| s.stats.elements)
+        ),
+    }
+}
+
+fn random_scene(quads: Vec<([f64; 3], [f64; 3], f64, f64)>) -> Scene {
+    let mut s = Scene::new(1, 1, 24.0);
+    s.add_object(
+        "room",
+        box_mesh([0.0; 3], [2.0, 2.0, 2.0], true),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    for (i, (p, d, rho, le)) in quads.into_iter().enumerate() {
+        let q = quad_mesh([
+            [p[0], p[1], p[2]],
+            [p[0] + d[0], p[1], p[2]],
+            [p[0] + d[0], p[1] + d[1], p[2] + d[2]],
+            [p[0], p[1] + d[1], p[2] + d[2]],
+        ]);
+        s.add_object(format!("q{i}"), q, [rho; 3], [le; 3], vec![IDENTITY]);
+    }
+    s
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 6, .. ProptestConfig::default() })]
+
+    /// Random quads inside a closed room: power balance, non-negative radiance with the box
+    /// basis, and identical output for 1 and 2 threads.
+    #[test]
+    fn random_closed_scenes(quads in prop::collection::vec(
+        (prop::array::uniform3(0.2f64..1.5), prop::array::uniform3(0.1f64..0.5), 0.0f64..0.9, 0.0f64..2.0), 1..4)) {
+        let mut scene = random_scene(quads);
+        scene.objects[0].emission[0] = [1.0; 3];
+        let settings = Settings { order: 1, threshold: 0.1, tolerance: 1e-6, min_area_fraction: 0.005, ..Settings::default() };
+        let a = run(&scene, &Settings { threads: 1, ..settings.clone() });
+        let b = run(&scene, &Settings { threads: 2, ..settings.clone() });
+        prop_assert_eq!(all_radiance(&a), all_radiance(&b));
+        prop_assert_eq!(a.stats.negative_clamped, 0);
+        let (e, ab) = a.energy(0);
+        // Quads of reflectance 0 absorb without being counted by `energy`; compare only when
+        // every face reflects.
+        if scene.objects.iter().all(|o| o.reflectance.iter().all(|r| r[0] > 0.0)) {
+            prop_assert!(((ab[0] - e[0]) / e[0]).abs() < settings.threshold, "{:?} vs {:?}", ab, e);
+        }
+    }
+
+    /// The scene parser never panics, whatever it is given.
+    #[test]
+    fn parser_never_panics(text in "\\PC{0,200}") {
+        let _ = Scene::from_json(&text);
+    }
+
+    /// Mutations of a valid scene file parse or fail cleanly, and validate without panicking.
+    #[test]
+    fn mutated_scene_files(pos in 0usize..2000, byte in 32u8..127) {
+        let mut text = scenes::cornell(2).to_json().into_bytes();
+        let p = pos % text.len();
+        text[p] = byte;
+        if let Ok(t) = String::from_utf8(text) {
+            if let Ok(scene) = Scene::from_json(&t) {
+                let _ = scene.validate();
+            }
+        }
+    }
+}
