@@ -23,6 +23,7 @@ PY_PACKAGES=(
   "bpy==5.0.1"
   "usd-core==26.11"
   "ziglang==0.17.1"
+  "matplotlib==3.11.2"   # examples/bench/plot.py (resolves with numpy 1.26.4)
 )
 APT_PACKAGES=(libx11-6 libxfixes3 libxi6 libxrender1 libxkbcommon0 libsm6 libgl1 libegl1 libegl-mesa0 libgl1-mesa-dri)
 

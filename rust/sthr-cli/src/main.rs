@@ -5,7 +5,10 @@
 //! sthr solve --scene spots --out DIR     solve a built-in scene
 //! sthr info SCENE.json | --scene NAME    summarise a scene
 //! sthr export --scene NAME FILE.json     write a built-in scene as a scene file
+//! sthr bench --scenes spots --out DIR     run time against error (docs/benchmarks.md)
 //! ```
+
+mod bench;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -40,6 +43,8 @@ enum Command {
         /// Output file.
         file: PathBuf,
     },
+    /// Run time against error: a reference, then a threshold sweep per method (docs/benchmarks.md).
+    Bench(bench::BenchArgs),
 }
 
 #[derive(Args)]
@@ -161,6 +166,7 @@ fn main() -> Result<()> {
             println!("wrote {}", file.display());
         }
         Command::Solve(args) => solve(&args)?,
+        Command::Bench(args) => bench::run(&args)?,
     }
     Ok(())
 }

@@ -1,0 +1,120 @@
+//! Smoke test of `sthr bench` on a tiny Cornell clip: the CSV has its columns, one row per run,
+//! and the error against the reference shrinks as the threshold shrinks.
+
+use std::collections::HashMap;
+use std::process::Command;
+
+fn column(header: &[&str], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("runs.csv has no column '{name}': {header:?}"))
+}
+
+#[test]
+fn bench_writes_runs_and_errors_shrink_with_the_threshold() {
+    let out = std::env::temp_dir().join(format!("sthr-bench-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let status = Command::new(env!("CARGO_BIN_EXE_sthr"))
+        .args([
+            "bench",
+            "--scenes",
+            "cornell",
+            "--frames",
+            "2",
+            "--methods",
+            "m2,fbf",
+            "--thresholds",
+            "1.0,0.1",
+            "--grid",
+            "2",
+            "--ref-threshold",
+            "0.02",
+            "--ref-min-area",
+            "1e-3",
+            "--min-area",
+            "1e-3",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("running sthr bench");
+    assert!(
+        status.status.success(),
+        "sthr bench failed: {}\n{}",
+        String::from_utf8_lossy(&status.stdout),
+        String::from_utf8_lossy(&status.stderr)
+    );
+    let text = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    for name in [
+        "scene",
+        "method",
+        "order",
+        "threshold",
+        "time_s",
+        "peak_mem_mb",
+        "elements",
+        "links",
+        "rays",
+        "grid_l1_mean",
+        "grid_l2_mean",
+        "grid_l2_max",
+        "flicker_mean",
+        "corner_l1_mean",
+        "corner_l2_mean",
+        "jump_half",
+    ] {
+        column(&header, name);
+    }
+    let (m, th, e2, c2, rays) = (
+        column(&header, "method"),
+        column(&header, "threshold"),
+        column(&header, "grid_l2_mean"),
+        column(&header, "corner_l2_mean"),
+        column(&header, "rays"),
+    );
+    let mut runs: HashMap<(String, String), (f64, f64, u64)> = HashMap::new();
+    let mut n = 0;
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), header.len(), "ragged row: {line}");
+        let v = |i: usize| f[i].parse::<f64>().unwrap_or(f64::NAN);
+        runs.insert(
+            (f[m].to_string(), f[th].to_string()),
+            (v(e2), v(c2), f[rays].parse().unwrap_or(0)),
+        );
+        n += 1;
+    }
+    // The reference and 2 thresholds × 2 methods.
+    assert_eq!(n, 5, "{text}");
+    let reference = runs[&("reference".to_string(), "0.02".to_string())];
+    assert!(reference.0 == 0.0 && reference.1 == 0.0, "{text}");
+    for method in ["m2", "fbf"] {
+        let coarse = runs[&(method.to_string(), "1".to_string())];
+        let fine = runs[&(method.to_string(), "0.1".to_string())];
+        assert!(
+            coarse.2 > 0 && fine.2 > coarse.2,
+            "{method}: rays {coarse:?} {fine:?}"
+        );
+        assert!(
+            fine.0 < 0.75 * coarse.0 && fine.0 > 0.0,
+            "{method}: grid L2 error must shrink with the threshold: ε=1 {} → ε=0.1 {}",
+            coarse.0,
+            fine.0
+        );
+        assert!(
+            fine.1 < coarse.1,
+            "{method}: corner L2 error must shrink with the threshold: {} → {}",
+            coarse.1,
+            fine.1
+        );
+    }
+    let series = std::fs::read_to_string(out.join("series.csv")).expect("series.csv");
+    // Header + (reference samples, reference, 4 runs) × 2 frames.
+    assert_eq!(series.lines().count(), 1 + 6 * 2, "{series}");
+    let _ = std::fs::remove_dir_all(&out);
+}
