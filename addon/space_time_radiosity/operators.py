@@ -23,14 +23,18 @@ from typing import Any
 
 import bpy
 
+from .core.lightmap import LightmapSettings, header_for
 from .core.scene import ExportedScene, ExportError, build_solver_scene
 from .core.settings import BakeSettings
 from .native import load_sthr
 
-__all__ = ["STHR_OT_bake", "STHR_OT_clear_bake", "classes", "last_bake", "request_cancel"]
+__all__ = ["STHR_OT_bake", "STHR_OT_clear_bake", "classes", "last_bake", "last_solution", "request_cancel"]
 
 #: Timings and counts of the last successful bake (seconds): export_s, solve_s, bake_back_s, …
 last_bake: dict[str, Any] = {}
+#: The last successful bake's ``sthr.Solution`` and solver object index by Blender object name
+#: (for scripts and tests: ``solution.radiance_at``, ``write_lightmaps``); cleared by Clear Bake.
+last_solution: dict[str, Any] = {}
 
 _cancel_event = threading.Event()
 _POLL_INTERVAL_S = 0.02
@@ -52,6 +56,7 @@ class _PreparedBake:
     indices: dict[str, int]
     solver_scene: Any
     solver_settings: Any
+    lightmap: LightmapSettings | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
 
@@ -71,7 +76,18 @@ def _prepare(context: bpy.types.Context) -> _PreparedBake:
     sthr = load_sthr()
     solver_scene, indices = build_solver_scene(exported, sthr)
     solver_settings = sthr.Settings(**settings.solver_kwargs())
-    prepared = _PreparedBake(sthr, settings, exported, indices, solver_scene, solver_settings)
+    lightmap = None
+    if context.scene.sthr.bake_lightmaps:
+        from .blender import lightmaps
+        from .properties import lightmap_settings
+
+        lightmap = lightmap_settings(context.scene)
+        try:
+            lightmap.validate()
+        except ValueError as exc:
+            raise ExportError(str(exc)) from exc
+        lightmaps.bake_folder(lightmap)  # a relative folder needs a saved .blend: fail early
+    prepared = _PreparedBake(sthr, settings, exported, indices, solver_scene, solver_settings, lightmap)
     prepared.timings["export_s"] = time.perf_counter() - t0
     return prepared
 
@@ -80,12 +96,45 @@ def _bake_back(prepared: _PreparedBake, solution: Any, display: bool) -> dict[st
     """Write the solution into Blender and return the bake summary."""
     from .blender import bake_back
 
+    from .blender import lightmaps
+
     t0 = time.perf_counter()
+    written = None
+    if prepared.lightmap is not None:
+        header = header_for(
+            dict(prepared.solver_settings.to_dict()),
+            prepared.lightmap,
+            prepared.exported.frame_start,
+            prepared.exported.frame_count,
+        )
+        written = lightmaps.write_all(prepared.exported, solution, prepared.indices, prepared.lightmap, header)
+        prepared.timings["lightmaps_s"] = time.perf_counter() - t0
     radiance = {name: solution.corner_radiance(i) for name, i in prepared.indices.items()}
-    stats = bake_back.apply_solution(prepared.exported, radiance, display=display)
+    try:
+        stats = bake_back.apply_solution(prepared.exported, radiance, display=display)
+        if written is not None:
+            lightmaps.install(written, bpy.context.scene.sthr.lightmap_mode)
+    except BaseException:
+        if written is not None:
+            lightmaps.remove_uv_maps(written.created_uv, written.uv_map)
+        raise
     prepared.timings["bake_back_s"] = time.perf_counter() - t0
     summary: dict[str, Any] = dict(prepared.timings)
     summary.update(objects=stats.objects, corners=stats.corners, frames=stats.frames, holder_bytes=stats.holder_bytes)
+    if written is not None:
+        summary["lightmaps"] = {
+            name: {"files": files, "resolution": written.resolution[name], "texels": written.texels[name]}
+            for name, files in written.files.items()
+        }
+    if bpy.context.scene.sthr.export_usd:
+        from .blender import usd
+
+        t1 = time.perf_counter()
+        try:
+            summary["usd"] = usd.export_usd(bpy.context, bpy.context.scene.sthr.usd_filepath)
+        except Exception as exc:  # the bake itself succeeded; report the export separately
+            summary["usd_error"] = str(exc)
+        summary["usd_s"] = time.perf_counter() - t1
     try:
         summary["solver_stats"] = dict(solution.stats)
     except Exception:  # statistics are informative only
@@ -168,7 +217,11 @@ class STHR_OT_bake(bpy.types.Operator):
             return {"CANCELLED"}
         last_bake.clear()
         last_bake.update(summary)
+        last_solution.clear()
+        last_solution.update(solution=solution, indices=dict(prepared.indices))
         self.report({"INFO"}, _summary_text(summary))
+        if "usd_error" in summary:
+            self.report({"WARNING"}, f"Space-Time Radiosity: USD export failed: {summary['usd_error']}")
         skipped = summary["solver_stats"].get("skipped_faces", 0)
         if skipped:
             self.report({"WARNING"}, f"Space-Time Radiosity: {skipped} degenerate faces were skipped")
@@ -280,11 +333,41 @@ class STHR_OT_clear_bake(bpy.types.Operator):
 
         count = bake_back.clear_bake()
         last_bake.clear()
+        last_solution.clear()
         self.report({"INFO"}, f"Cleared the radiosity bake of {count} objects")
         return {"FINISHED"}
 
 
-classes = (STHR_OT_bake, STHR_OT_clear_bake)
+class STHR_OT_export_usd(bpy.types.Operator):
+    """Export the scene to USD with the baked colours and lightmap sequences as time samples"""
+
+    bl_idname = "sthr.export_usd"
+    bl_label = "Export USD"
+    bl_options = {"REGISTER"}
+
+    filepath: bpy.props.StringProperty(name="File", subtype="FILE_PATH", default="")  # type: ignore[valid-type]
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return context.scene is not None and not STHR_OT_bake._running
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        from .blender import usd
+
+        path = self.filepath or context.scene.sthr.usd_filepath
+        if path.startswith("//") and not bpy.data.filepath:
+            self.report({"ERROR"}, "Space-Time Radiosity: save the .blend first (the USD path is relative to it)")
+            return {"CANCELLED"}
+        try:
+            result = usd.export_usd(context, path)
+        except Exception as exc:
+            self.report({"ERROR"}, f"Space-Time Radiosity: USD export failed: {exc}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Exported {result['filepath']} ({len(result['objects'])} lightmapped objects)")
+        return {"FINISHED"}
+
+
+classes = (STHR_OT_bake, STHR_OT_clear_bake, STHR_OT_export_usd)
 
 
 def register() -> None:

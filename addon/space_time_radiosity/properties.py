@@ -5,17 +5,24 @@ from __future__ import annotations
 import math
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
+from .core.lightmap import LightmapSettings
 from .core.settings import BASIS_ORDERS, BakeSettings, order_for, threshold_for
 
-__all__ = ["STHR_PG_settings", "classes", "register", "unregister", "bake_settings"]
+__all__ = ["STHR_PG_settings", "classes", "register", "unregister", "bake_settings", "lightmap_settings"]
 
 
 def _update_display(self: STHR_PG_settings, context: bpy.types.Context) -> None:
     from .blender import bake_back
 
     bake_back.set_display(self.display_radiosity)
+
+
+def _update_lightmap_mode(self: STHR_PG_settings, context: bpy.types.Context) -> None:
+    from .blender import lightmaps
+
+    lightmaps.set_mode(context.scene, self.lightmap_mode)
 
 
 class STHR_PG_settings(bpy.types.PropertyGroup):
@@ -82,6 +89,66 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         default=False,
         update=_update_display,
     )
+    bake_lightmaps: BoolProperty(  # type: ignore[valid-type]
+        name="EXR Lightmaps",
+        description="Also bake an EXR lightmap movie per object (an image sequence in the bake folder)",
+        default=False,
+    )
+    lightmap_uv: StringProperty(  # type: ignore[valid-type]
+        name="Lightmap UV Map",
+        description="UV map the lightmaps use; created with Lightmap Pack where a mesh lacks it",
+        default="sthr_lightmap",
+    )
+    texel_density: FloatProperty(  # type: ignore[valid-type]
+        name="Texel Density",
+        description="Lightmap texels per metre of surface",
+        default=32.0,
+        min=0.01,
+        soft_max=1024.0,
+    )
+    lightmap_min_resolution: IntProperty(  # type: ignore[valid-type]
+        name="Min Resolution", description="Smallest lightmap side", default=16, min=1, max=16384
+    )
+    lightmap_max_resolution: IntProperty(  # type: ignore[valid-type]
+        name="Max Resolution", description="Largest lightmap side", default=1024, min=1, max=16384
+    )
+    lightmap_margin: IntProperty(  # type: ignore[valid-type]
+        name="Margin", description="Gutter texels dilated around each UV island", default=2, min=0, max=64
+    )
+    bake_folder: StringProperty(  # type: ignore[valid-type]
+        name="Bake Folder",
+        description="Folder of the EXR sequences (// = beside the .blend)",
+        default="//sthr_bake",
+        subtype="DIR_PATH",
+        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+    )
+    lightmap_mode: EnumProperty(  # type: ignore[valid-type]
+        name="Lightmaps",
+        description="How baked lightmaps are used by the objects' materials",
+        items=[
+            ("ORIGINAL", "Original", "The objects' own materials"),
+            ("DISPLAY", "Display", "Show the baked radiance (emission)"),
+            (
+                "FINAL_GATHER",
+                "Final Gather",
+                "Cycles: camera rays see the original materials, all other rays the baked radiance",
+            ),
+        ],
+        default="ORIGINAL",
+        update=_update_lightmap_mode,
+    )
+    export_usd: BoolProperty(  # type: ignore[valid-type]
+        name="Export USD",
+        description="Export the scene to USD after the bake (time-sampled colours and lightmap files)",
+        default=False,
+    )
+    usd_filepath: StringProperty(  # type: ignore[valid-type]
+        name="USD File",
+        description="Where the USD export goes",
+        default="//sthr_bake/scene.usdc",
+        subtype="FILE_PATH",
+        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+    )
 
 
 def bake_settings(scene: bpy.types.Scene) -> BakeSettings:
@@ -103,6 +170,19 @@ def bake_settings(scene: bpy.types.Scene) -> BakeSettings:
         smoothing_angle=p.smoothing_angle,
         threads=p.threads,
         collection=collection,
+    )
+
+
+def lightmap_settings(scene: bpy.types.Scene) -> LightmapSettings:
+    """The scene's lightmap settings as a plain :class:`LightmapSettings`."""
+    p = scene.sthr
+    return LightmapSettings(
+        uv_map=p.lightmap_uv,
+        texel_density=p.texel_density,
+        min_resolution=p.lightmap_min_resolution,
+        max_resolution=p.lightmap_max_resolution,
+        margin=p.lightmap_margin,
+        folder=p.bake_folder,
     )
 
 

@@ -44,12 +44,30 @@ class STHR_PT_bake(bpy.types.Panel):
             col.prop(props, "collection")
         col.prop(props, "threads")
 
+        col = layout.column(heading="Output")
+        col.prop(props, "bake_lightmaps")
+        sub = col.column()
+        sub.active = props.bake_lightmaps
+        sub.prop(props, "lightmap_uv")
+        sub.prop(props, "texel_density")
+        row = sub.row(align=True)
+        row.prop(props, "lightmap_min_resolution", text="Min")
+        row.prop(props, "lightmap_max_resolution", text="Max")
+        sub.prop(props, "lightmap_margin")
+        sub.prop(props, "bake_folder")
+        col.prop(props, "export_usd")
+        sub = col.column()
+        sub.active = props.export_usd
+        sub.prop(props, "usd_filepath")
+
         col = layout.column()
         col.scale_y = 1.4
         col.operator("sthr.bake", icon="RENDER_ANIMATION")
         row = layout.row(align=True)
         row.operator("sthr.clear_bake", icon="X")
         row.prop(props, "display_radiosity", toggle=True, icon="SHADING_RENDERED")
+
+        layout.prop(props, "lightmap_mode", expand=True)
 
         from .blender import bake_back
 

@@ -1,6 +1,7 @@
 """Type stubs of the sthr extension module (``sthr._sthr``)."""
 
 import os
+from collections.abc import Mapping, Sequence
 from typing import Any, Callable, Literal, TypedDict, final
 
 import numpy as np
@@ -204,6 +205,42 @@ class Solution:
     @property
     def stats(self) -> dict[str, Any]:
         """Solve statistics (elements, links, iterations, converged, seconds, ...)."""
+    def lightmap_resolution(
+        self,
+        object: int,
+        uvs: npt.ArrayLike,
+        texel_density: float,
+        min_resolution: int = 16,
+        max_resolution: int = 2048,
+    ) -> int:
+        """Square lightmap side (a multiple of 4) for ``texel_density`` texels per metre."""
+    def rasterize_lightmap(
+        self,
+        object: int,
+        uvs: npt.ArrayLike,
+        width: int,
+        height: int,
+        frame: int,
+        margin: int = 2,
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+        """(rgb (height, width, 3), kind (height, width)) at frame index ``frame``; row 0 is
+        v = 0; kinds 0 empty, 1 inside a face, 2 bilinear footprint, 3 gutter."""
+    def write_lightmaps(
+        self,
+        object: int,
+        uvs: npt.ArrayLike,
+        folder: _PathLike,
+        *,
+        resolution: int | tuple[int, int] | None = None,
+        texel_density: float | None = None,
+        min_resolution: int = 16,
+        max_resolution: int = 2048,
+        margin: int = 2,
+        frames: Sequence[int] | None = None,
+        header: Mapping[str, str] | None = None,
+    ) -> dict[str, Any]:
+        """Write ``<folder>/<object>.<frame:04>.exr`` (half RGB, ZIP) for every frame; returns
+        {"files", "width", "height", "texels"}."""
 
 @final
 class Job:
@@ -231,3 +268,6 @@ def solve(
 
 def solve_async(scene: Scene, settings: Settings | None = None) -> Job:
     """Start a solve on a background thread and return its Job."""
+
+def read_lightmap(path: _PathLike) -> tuple[npt.NDArray[np.float32], dict[str, str]]:
+    """(rgb (height, width, 3) float32 with row 0 at v = 0, the ``sthr:`` header attributes)."""

@@ -209,8 +209,8 @@ def baked_objects() -> list[bpy.types.Object]:
 
 
 def has_bake() -> bool:
-    """True if any object carries a bake."""
-    return any(RECORD in ob for ob in bpy.data.objects)
+    """True if any object carries a bake (colour animation or lightmaps)."""
+    return any(RECORD in ob or "sthr_lightmap" in ob for ob in bpy.data.objects)
 
 
 def _modifier(ob: bpy.types.Object) -> bpy.types.NodesModifier | None:
@@ -345,6 +345,10 @@ def clear_bake(keep_shared: bool = False, keep_holders: set[bpy.types.Object] | 
     """
     keep = {h.name for h in keep_holders} if keep_holders else set()
     cleared = 0
+    from . import lightmaps
+
+    # A re-bake (keep_shared) keeps the lightmap UV maps it is about to reuse.
+    lightmaps.clear_lightmaps(remove_uv=not keep_shared)
     for ob in baked_objects():
         rec = ob[RECORD]
         mod = _modifier(ob)

@@ -10,6 +10,7 @@ use pyo3::prelude::*;
 
 mod convert;
 mod errors;
+mod lightmap;
 mod scene;
 mod settings;
 mod solve;
@@ -26,6 +27,7 @@ fn _sthr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(solve::solve, m)?)?;
     m.add_function(wrap_pyfunction!(solve::solve_async, m)?)?;
     m.add_function(wrap_pyfunction!(solve::_panicking_job, m)?)?;
+    m.add_function(wrap_pyfunction!(lightmap::read_lightmap, m)?)?;
     let t = errors::types(py)?;
     m.add("Error", t.error.bind(py))?;
     m.add("InvalidSceneError", t.invalid_scene.bind(py))?;

@@ -439,6 +439,121 @@ impl PySolution {
         Ok((r[0], r[1], r[2]))
     }
 
+    /// Lightmap side (texels) for ``texel_density`` texels per metre: the smallest multiple
+    /// of 4 in [min_resolution, max_resolution] giving each m² of the object (world size at
+    /// the first frame) ``texel_density²`` texels with its lightmap UV layout ``uvs``
+    /// ((corner_count, 2), one UV per face corner in ``face_indices`` order).
+    #[pyo3(signature = (object, uvs, texel_density, min_resolution = 16, max_resolution = 2048))]
+    fn lightmap_resolution(
+        &self,
+        py: Python<'_>,
+        object: usize,
+        uvs: &Bound<'_, PyAny>,
+        texel_density: f64,
+        min_resolution: usize,
+        max_resolution: usize,
+    ) -> PyResult<usize> {
+        self.check_object(object)?;
+        let uvs = crate::lightmap::corner_uvs(&self.scene, object, uvs)?;
+        crate::lightmap::resolution(
+            py,
+            &self.scene,
+            object,
+            &uvs,
+            texel_density,
+            min_resolution,
+            max_resolution,
+        )
+    }
+
+    /// Rasterise object ``object``'s radiance at frame index ``frame`` into a
+    /// ``width`` × ``height`` lightmap with UVs ``uvs`` ((corner_count, 2)) and ``margin``
+    /// gutter rings. Returns ``(rgb, kind)``: float32 (height, width, 3) radiance and uint8
+    /// (height, width) texel kinds (0 empty, 1 centre inside a face, 2 read by bilinear
+    /// filtering from inside a face, 3 gutter); row 0 is v = 0 (Blender's pixel order).
+    #[pyo3(signature = (object, uvs, width, height, frame, margin = 2))]
+    fn rasterize_lightmap<'py>(
+        &self,
+        py: Python<'py>,
+        object: usize,
+        uvs: &Bound<'_, PyAny>,
+        width: usize,
+        height: usize,
+        frame: usize,
+        margin: usize,
+    ) -> PyResult<crate::lightmap::Raster<'py>> {
+        self.check_object(object)?;
+        let frames = self.solution.frames().count;
+        if frame >= frames {
+            return Err(PyIndexError::new_err(format!(
+                "frame index {frame} out of range ({frames} frames; indices are 0-based)"
+            )));
+        }
+        let uvs = crate::lightmap::corner_uvs(&self.scene, object, uvs)?;
+        let plan = crate::lightmap::plan(py, &self.scene, object, uvs, width, height, margin)?;
+        crate::lightmap::rasterize(py, &self.solution, plan, object, frame)
+    }
+
+    /// Write object ``object``'s lightmap sequence: one half-float RGB EXR (ZIP) per frame,
+    /// ``<folder>/<object>.<frame:04>.exr`` with the Blender frame number, written atomically
+    /// and in parallel over frames. Give ``resolution`` (an int or (width, height)) or
+    /// ``texel_density`` (texels per metre, see ``lightmap_resolution``). ``frames``: frame
+    /// indices (0-based) to write, default all; ``header``: extra text attributes written as
+    /// ``sthr:<key>`` (e.g. ``{"settings": json.dumps(settings.to_dict())}``). Returns
+    /// ``{"files": [...], "width", "height", "texels": {"empty", "inside", "footprint",
+    /// "gutter"}}``. The object's name cannot make a path leave ``folder``.
+    #[pyo3(signature = (object, uvs, folder, *, resolution = None, texel_density = None,
+                        min_resolution = 16, max_resolution = 2048, margin = 2, frames = None,
+                        header = None))]
+    fn write_lightmaps<'py>(
+        &self,
+        py: Python<'py>,
+        object: usize,
+        uvs: &Bound<'_, PyAny>,
+        folder: std::path::PathBuf,
+        resolution: Option<&Bound<'_, PyAny>>,
+        texel_density: Option<f64>,
+        min_resolution: usize,
+        max_resolution: usize,
+        margin: usize,
+        frames: Option<Vec<usize>>,
+        header: Option<std::collections::BTreeMap<String, String>>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        self.check_object(object)?;
+        let uvs = crate::lightmap::corner_uvs(&self.scene, object, uvs)?;
+        let (w, h) = match (resolution, texel_density) {
+            (Some(r), None) => {
+                if let Ok(n) = r.extract::<usize>() {
+                    (n, n)
+                } else {
+                    r.extract::<(usize, usize)>().map_err(|_| {
+                        PyTypeError::new_err("resolution must be an int or a (width, height) pair")
+                    })?
+                }
+            }
+            (None, Some(d)) => {
+                let n = crate::lightmap::resolution(
+                    py,
+                    &self.scene,
+                    object,
+                    &uvs,
+                    d,
+                    min_resolution,
+                    max_resolution,
+                )?;
+                (n, n)
+            }
+            _ => {
+                return Err(PyValueError::new_err(
+                    "give exactly one of resolution and texel_density",
+                ))
+            }
+        };
+        let plan = crate::lightmap::plan(py, &self.scene, object, uvs, w, h, margin)?;
+        let header: Vec<(String, String)> = header.unwrap_or_default().into_iter().collect();
+        crate::lightmap::write(py, &self.solution, plan, object, folder, frames, header)
+    }
+
     /// Statistics of the solve (counts of elements, links, rays, splits, iterations,
     /// convergence, seconds per phase, memory) as a dict.
     #[getter]

@@ -27,6 +27,7 @@ pub mod basis;
 pub mod error;
 pub mod geometry;
 pub mod hierarchy;
+pub mod lightmap;
 pub mod metrics;
 pub mod motion;
 pub mod oracle;
