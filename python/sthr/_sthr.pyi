@@ -30,6 +30,7 @@ class _SettingsDict(TypedDict):
     smoothing_angle: float
     max_time_level: int | None
     memory_budget_mb: float | None
+    clustering: bool
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -150,6 +151,7 @@ class Settings:
     smoothing_angle: float
     max_time_level: int | None
     memory_budget_mb: float | None
+    clustering: bool
 
     def __init__(
         self,
@@ -168,6 +170,7 @@ class Settings:
         smoothing_angle: float = ...,
         max_time_level: int | None = ...,
         memory_budget_mb: float | None = ...,
+        clustering: bool = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

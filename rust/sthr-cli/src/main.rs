@@ -100,6 +100,10 @@ struct SolveArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Experimental lazy clustering: start from the root cluster instead of linking every pair
+    /// of faces (faster on large scenes; see docs/algorithm.md for its known limits).
+    #[arg(long)]
+    clustering: bool,
 }
 
 fn load(arg: &SceneArg) -> Result<(Scene, String)> {
@@ -109,6 +113,7 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
             let mut s = match (name.as_str(), arg.frames) {
                 ("cornell", Some(n)) => scenes::cornell(n),
                 ("spots", Some(n)) => scenes::spots(n),
+                ("spots_fine", Some(n)) => scenes::spots_subdivided(n, 8),
                 ("moving_box_room", Some(n)) => scenes::moving_box_room(0.5, n),
                 ("case_a", Some(n)) => scenes::case_a(n),
                 ("case_b", Some(n)) => scenes::case_b(n),
@@ -190,6 +195,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     }
     settings.threads = args.threads;
     settings.memory_budget_mb = args.memory_budget_mb;
+    settings.clustering = args.clustering;
 
     let progress = Arc::new(Progress::new());
     {

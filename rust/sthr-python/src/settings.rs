@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 14] = [
+pub(crate) const FIELDS: [&str; 15] = [
     "method",
     "order",
     "threshold",
@@ -23,6 +23,7 @@ pub(crate) const FIELDS: [&str; 14] = [
     "smoothing_angle",
     "max_time_level",
     "memory_budget_mb",
+    "clustering",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -124,6 +125,11 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
                     )
                 })?)
             };
+        }
+        "clustering" => {
+            s.clustering = value
+                .extract::<bool>()
+                .map_err(|_| PyTypeError::new_err("setting 'clustering' must be a bool"))?
         }
         "memory_budget_mb" => {
             s.memory_budget_mb = if value.is_none() {
@@ -368,5 +374,15 @@ impl PySettings {
     #[setter]
     fn set_memory_budget_mb(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "memory_budget_mb", v)
+    }
+
+    /// Experimental lazy clustering (default off).
+    #[getter]
+    fn clustering(&self) -> bool {
+        self.inner.clustering
+    }
+    #[setter]
+    fn set_clustering(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "clustering", v)
     }
 }

@@ -19,6 +19,7 @@ pub fn by_name(name: &str) -> Option<Scene> {
     Some(match name {
         "cornell" => cornell(48),
         "spots" => spots(600),
+        "spots_fine" => spots_subdivided(600, 8),
         "closed_box" => closed_box(0.5, 1.0),
         "moving_box_room" => moving_box_room(0.5, 25),
         "case_a" => case_a(64),
@@ -60,6 +61,39 @@ pub fn box_mesh(lo: [f64; 3], hi: [f64; 3], inward: bool) -> Mesh {
         positions,
         face_sizes: vec![4; 6],
         face_indices: faces.iter().flatten().copied().collect(),
+    }
+}
+
+/// A planar quad (counter-clockwise corners) cut into n × n quads.
+#[must_use]
+pub fn grid_mesh(c: [[f64; 3]; 4], n: usize) -> Mesh {
+    let n = n.max(1);
+    let lerp = |a: [f64; 3], b: [f64; 3], s: f64| {
+        [
+            a[0] + s * (b[0] - a[0]),
+            a[1] + s * (b[1] - a[1]),
+            a[2] + s * (b[2] - a[2]),
+        ]
+    };
+    let mut positions = Vec::with_capacity((n + 1) * (n + 1));
+    for j in 0..=n {
+        let v = j as f64 / n as f64;
+        let (a, b) = (lerp(c[0], c[3], v), lerp(c[1], c[2], v));
+        for i in 0..=n {
+            positions.push(lerp(a, b, i as f64 / n as f64));
+        }
+    }
+    let at = |i: usize, j: usize| (j * (n + 1) + i) as u32;
+    let mut face_indices = Vec::with_capacity(4 * n * n);
+    for j in 0..n {
+        for i in 0..n {
+            face_indices.extend([at(i, j), at(i + 1, j), at(i + 1, j + 1), at(i, j + 1)]);
+        }
+    }
+    Mesh {
+        positions,
+        face_sizes: vec![4; n * n],
+        face_indices,
     }
 }
 
@@ -296,11 +330,18 @@ pub fn cornell(frames: usize) -> Scene {
 /// over the animation), `frames` frames at 25 fps (the paper: 600).
 #[must_use]
 pub fn spots(frames: usize) -> Scene {
+    spots_subdivided(frames, 1)
+}
+
+/// SPOTS with every wall, the floor and the ceiling cut into `n` × `n` quads (as a modeller
+/// would leave them): 6n² + 24 faces.
+#[must_use]
+pub fn spots_subdivided(frames: usize, n: usize) -> Scene {
     let mut s = Scene::new(1, frames, 25.0);
     let (w, d, h) = (8.0, 8.0, 3.0);
     let grey = [0.5, 0.5, 0.5];
     let wall = |s: &mut Scene, name: &str, c: [[f64; 3]; 4], rho: [f64; 3]| {
-        s.add_object(name, quad_mesh(c), rho, [0.0; 3], vec![IDENTITY]);
+        s.add_object(name, grid_mesh(c, n), rho, [0.0; 3], vec![IDENTITY]);
     };
     wall(
         &mut s,

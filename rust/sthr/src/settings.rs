@@ -48,6 +48,10 @@ pub struct Settings {
     pub max_time_level: Option<u8>,
     /// Stop with an error before the solve's estimated memory exceeds this many megabytes.
     pub memory_budget_mb: Option<f64>,
+    /// Lazy clustering (seed §3.3), experimental: start from the root cluster's self-link
+    /// instead of linking every pair of faces. Off by default until it passes the power-balance
+    /// test (see docs/algorithm.md).
+    pub clustering: bool,
 }
 
 impl Default for Settings {
@@ -67,6 +71,7 @@ impl Default for Settings {
             smoothing_angle: 30f64.to_radians(),
             max_time_level: None,
             memory_budget_mb: None,
+            clustering: false,
         }
     }
 }

@@ -14,6 +14,7 @@
 //!    largest change is below the tolerance.
 
 use crate::basis::{Interval, Mat, MAX_ORDER};
+use crate::cluster::{is_cluster, Clusters};
 use crate::error::{Error, Result};
 use crate::hierarchy::{Children, ElemId, Element, Hierarchy, Rgb, ZERO};
 use crate::oracle::{decide, element_errors, Verdict};
@@ -51,6 +52,8 @@ pub struct Link {
     pub light_err: f64,
     /// Number of control times stored for a light link.
     pub n_times: u8,
+    /// Cluster emitter: per-member weights (oriented emission, see `cluster`).
+    pub emit_w: Vec<f32>,
 }
 
 impl Link {
@@ -62,6 +65,7 @@ impl Link {
             control: Vec::new(),
             light_err: 0.0,
             n_times: 0,
+            emit_w: Vec::new(),
         }
     }
 }
@@ -71,11 +75,12 @@ const ELEMENT_BYTES: usize = std::mem::size_of::<Element>();
 fn link_bytes(l: &Link) -> usize {
     // Links not yet computed are counted with a typical control cache (9 points × 5 times).
     std::mem::size_of::<Link>()
-        + if l.control.is_empty() {
+        + (if l.control.is_empty() {
             45
         } else {
             l.control.len()
-        } * 4
+        } + l.emit_w.len())
+            * 4
 }
 
 struct Solver<'a> {
@@ -90,6 +95,7 @@ struct Solver<'a> {
     min_area: f64,
     rho: Vec<[f64; 3]>,
     link_mem: usize,
+    clusters: Clusters,
 }
 
 /// Solve a scene: space-time hierarchical radiosity, or the frame-by-frame baseline, as the
@@ -263,6 +269,7 @@ fn solve_clock(
         min_area: settings.min_area_fraction * total_area,
         rho,
         link_mem: 0,
+        clusters: Clusters::default(),
     };
     s.run(frame_of)?;
     let stats = s.finish_stats();
@@ -288,6 +295,7 @@ impl Solver<'_> {
     fn run(&mut self, frame_of: (usize, usize)) -> Result<()> {
         let t0 = Instant::now();
         self.phase("linking", frame_of);
+        self.refine_emission();
         self.initial_links()?;
         self.stats.refine_seconds += t0.elapsed().as_secs_f64();
         if self.scale <= 0.0 {
@@ -364,8 +372,15 @@ impl Solver<'_> {
                 links.push(Link::new(self.h.roots[r], Source::Light(li as u32)));
             }
         }
+        if self.settings.clustering && n > 1 {
+            // Lazy clustering: the root cluster's self-link is the only surface link.
+            self.clusters = Clusters::with_root(&self.tr, &self.h);
+            self.clusters.update(&self.h);
+            let root = crate::cluster::CLUSTER_BIT;
+            links.push(Link::new(root, Source::Element(root)));
+        }
         // Only faces that can ever be bright need to emit: any face reflects, unless black and dark.
-        for k in 0..n {
+        for k in 0..if self.settings.clustering { 0 } else { n } {
             for l in 0..n {
                 let (rk, rl) = (self.h.roots[k], self.h.roots[l]);
                 let pl = &self.tr.patches[self.h.get(rl).patch as usize];
@@ -387,16 +402,62 @@ impl Solver<'_> {
         let order = self.h.order;
         let mut first = vec![[0.0f64; 3]; self.h.elements.len()];
         for l in &links {
-            let rho = self.rho[self.h.get(l.receiver).patch as usize];
-            let g = &mut first[l.receiver as usize];
-            for ch in 0..3 {
-                let v = match l.source {
-                    Source::Light(_) => l.coef[ch][0],
-                    Source::Element(e) => (0..order)
-                        .map(|j| l.coef[0][j] * self.h.get(e).b[ch][j])
-                        .sum(),
-                };
-                g[ch] += rho[ch] * v;
+            let v = self.link_value(l);
+            for (member, w) in self.link_targets(l) {
+                let rho = self.rho[self.h.get(member).patch as usize];
+                for ch in 0..3 {
+                    first[member as usize][ch] += rho[ch] * w * v[ch][0];
+                }
+            }
+        }
+        let _ = order;
+        if self.settings.clustering {
+            // The initial cluster link says little about the first bounce: estimate it from
+            // the brightest emissive faces (up to 64) with the analytic form factor from each
+            // face's centre, without visibility.
+            let t = self.tr.clock.mid(Interval::ROOT);
+            let mut emitters: Vec<(f64, u32)> = self
+                .h
+                .roots
+                .iter()
+                .map(|&r| {
+                    let e = self.h.get(r);
+                    (
+                        (0..3).map(|ch| e.emission[ch][0]).fold(0.0, f64::max) * e.area,
+                        r,
+                    )
+                })
+                .filter(|(p, _)| *p > 0.0)
+                .collect();
+            emitters.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+            emitters.truncate(64);
+            let placed: Vec<(crate::geometry::PlacedFace, u32)> = emitters
+                .iter()
+                .map(|(_, r)| (self.tr.place(self.h.get(*r).patch, t), *r))
+                .collect();
+            for &k in &self.h.roots {
+                let ek = self.h.get(k);
+                let fk = self.tr.place(ek.patch, t);
+                let (p, nk) = fk.polygon(&ek.region);
+                let x = p[..nk].iter().copied().sum::<glam::DVec3>() / nk as f64;
+                let rho = self.rho[ek.patch as usize];
+                for (fe, r) in &placed {
+                    if *r == k {
+                        continue;
+                    }
+                    let el = self.h.get(*r);
+                    let (poly, n) = fe.polygon(&el.region);
+                    let f = crate::geometry::point_to_polygon(
+                        x,
+                        fk.normal,
+                        &poly[..n],
+                        fe.normal,
+                        self.tr.patches[el.patch as usize].two_sided,
+                    );
+                    for ch in 0..3 {
+                        first[k as usize][ch] += rho[ch] * el.emission[ch][0] * f;
+                    }
+                }
             }
         }
         let mut scale = first.iter().flatten().copied().fold(0.0, f64::max);
@@ -418,6 +479,7 @@ impl Solver<'_> {
         let tr = &self.tr;
         let h = &self.h;
         let total = links.len();
+        let clusters = &self.clusters;
         let done = std::sync::atomic::AtomicUsize::new(0);
         let progress = self.progress;
         links.par_iter_mut().with_min_len(4).for_each(|l| {
@@ -426,6 +488,13 @@ impl Solver<'_> {
                 return;
             }
             match l.source {
+                Source::Element(e) if is_cluster(e) || is_cluster(l.receiver) => {
+                    let t = tr.cluster_transfer(h, clusters, l.receiver, e);
+                    l.coef = t.matrix;
+                    l.light_err = t.bound;
+                    l.control = t.cosines;
+                    l.emit_w = t.emit_weights;
+                }
                 Source::Element(e) => {
                     let t = tr.element_transfer(h, l.receiver, e);
                     l.coef = t.matrix;
@@ -467,6 +536,30 @@ impl Solver<'_> {
 
     /// The oracle's verdict on a link with the current radiance.
     fn verdict(&self, l: &Link) -> Verdict {
+        if let Source::Element(e) = l.source {
+            if is_cluster(e) || is_cluster(l.receiver) {
+                // Cluster links: bound ρ_max · B_max · g_max against ε (cluster module docs).
+                let rho = if is_cluster(l.receiver) {
+                    self.clusters.get(l.receiver).rho_max
+                } else {
+                    self.rho[self.h.get(l.receiver).patch as usize]
+                        .iter()
+                        .copied()
+                        .fold(0.0, f64::max)
+                };
+                let b = if is_cluster(e) {
+                    self.clusters.get(e).b_max
+                } else {
+                    (0..3).map(|ch| self.h.get(e).b[ch][0]).fold(0.0, f64::max)
+                };
+                let err = rho * b * l.light_err;
+                return if err > self.eps || (err.is_nan() && b > 0.0) {
+                    Verdict::Space
+                } else {
+                    Verdict::Keep
+                };
+            }
+        }
         let ek = self.h.get(l.receiver);
         let rho = self.rho[ek.patch as usize];
         let order = self.h.order;
@@ -533,12 +626,18 @@ impl Solver<'_> {
                 let (recv, src) = (self.links[i].receiver, self.links[i].source);
                 // A space verdict never falls back to time: errors that do not vary in time are
                 // not reduced by a time split (and a static scene must never split in time).
-                let out = match v {
-                    Verdict::Time => self
-                        .refine_time(recv, src)
-                        .or_else(|| self.refine_space(recv, src, false)),
-                    Verdict::Emitter => self.refine_space(recv, src, true),
-                    _ => self.refine_space(recv, src, false),
+                let cluster_link =
+                    is_cluster(recv) || matches!(src, Source::Element(e) if is_cluster(e));
+                let out = if cluster_link {
+                    Some(self.refine_cluster(recv, src))
+                } else {
+                    match v {
+                        Verdict::Time => self
+                            .refine_time(recv, src)
+                            .or_else(|| self.refine_space(recv, src, false)),
+                        Verdict::Emitter => self.refine_space(recv, src, true),
+                        _ => self.refine_space(recv, src, false),
+                    }
                 };
                 if let Some(new) = out {
                     dead[i] = true;
@@ -555,7 +654,7 @@ impl Solver<'_> {
                 .map(|e| matches!(e.children, Children::Space(_)))
                 .collect();
             for (i, l) in self.links.iter().enumerate() {
-                if !dead[i] && split[l.receiver as usize] {
+                if !dead[i] && !is_cluster(l.receiver) && split[l.receiver as usize] {
                     dead[i] = true;
                     fresh.push(Link::new(l.receiver, l.source));
                 }
@@ -580,6 +679,117 @@ impl Solver<'_> {
             pending = (start..self.links.len()).collect();
         }
         Ok(changed)
+    }
+
+    /// Faces whose emission changes over time get their own time refinement: an element is
+    /// halved while its projected emission differs from the emission track at the oracle's
+    /// control times by more than the threshold times the face's brightest emission. (No link
+    /// oracle would see this error: it lies in the emitter's own coefficients.)
+    fn refine_emission(&mut self) {
+        if self.tr.clock.fixed.is_some() {
+            return;
+        }
+        let order = self.h.order;
+        for r in 0..self.h.roots.len() {
+            let root = self.h.roots[r];
+            let patch = self.h.get(root).patch;
+            let obj = self.tr.patches[patch as usize].object as usize;
+            if self.tr.objects[obj].emission_scale.len() <= 1
+                || self.tr.patches[patch as usize]
+                    .emission
+                    .iter()
+                    .all(|v| *v == 0.0)
+            {
+                continue;
+            }
+            let peak = self.tr.objects[obj]
+                .emission_scale
+                .iter()
+                .copied()
+                .fold(0.0, f64::max)
+                * self.tr.patches[patch as usize]
+                    .emission
+                    .iter()
+                    .copied()
+                    .fold(0.0, f64::max);
+            let mut stack = vec![root];
+            while let Some(e) = stack.pop() {
+                let iv = self.h.get(e).interval;
+                let err = self
+                    .tr
+                    .clock
+                    .control_times(iv)
+                    .iter()
+                    .map(|&t| {
+                        let want = self.tr.emission_at(patch, t);
+                        let s = self.tr.clock.s(iv, t);
+                        (0..3)
+                            .map(|ch| {
+                                (crate::basis::eval(&self.h.get(e).emission[ch], order, s)
+                                    - want[ch])
+                                    .abs()
+                            })
+                            .fold(0.0, f64::max)
+                    })
+                    .fold(0.0, f64::max);
+                if err > self.settings.threshold * peak && self.tr.can_split_time(iv) {
+                    let kids = self.split_time(e);
+                    for c in kids {
+                        let el = &mut self.h.elements[c as usize];
+                        el.b = el.emission;
+                        stack.push(c);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whether a face-to-face link can carry light at all (see `initial_links`).
+    fn surface_pair_ok(&self, k: ElemId, l: ElemId) -> bool {
+        let (pk, pl) = (
+            &self.tr.patches[self.h.get(k).patch as usize],
+            &self.tr.patches[self.h.get(l).patch as usize],
+        );
+        let emitter_dark =
+            pl.rho.iter().all(|v| *v == 0.0) && pl.emission.iter().all(|v| *v == 0.0);
+        let receiver_black = pk.rho.iter().all(|v| *v == 0.0);
+        k != l && !emitter_dark && !receiver_black && !self.tr.never_facing(&self.h, k, l)
+    }
+
+    /// Refine a link with a cluster end: split the larger cluster (lazily) and link the parts.
+    fn refine_cluster(&mut self, k: u32, src: Source) -> Vec<(ElemId, Source)> {
+        let Source::Element(l) = src else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        let push = |s: &Self, a: u32, b: u32, out: &mut Vec<(ElemId, Source)>| {
+            if a == b && !is_cluster(a) {
+                return;
+            }
+            if !is_cluster(a) && !is_cluster(b) && !s.surface_pair_ok(a, b) {
+                return;
+            }
+            out.push((a, Source::Element(b)));
+        };
+        if k == l {
+            let kids = self.clusters.split(k, &self.tr, &self.h);
+            for &a in &kids {
+                for &b in &kids {
+                    push(self, a, b, &mut out);
+                }
+            }
+        } else if is_cluster(k)
+            && (!is_cluster(l) || self.clusters.radius(k) >= self.clusters.radius(l))
+        {
+            for c in self.clusters.split(k, &self.tr, &self.h) {
+                push(self, c, l, &mut out);
+            }
+        } else {
+            for c in self.clusters.split(l, &self.tr, &self.h) {
+                push(self, k, c, &mut out);
+            }
+        }
+        out
     }
 
     /// Radiance of element `id` at time t from the finest levels of its subtree, down to `depth`
@@ -614,6 +824,10 @@ impl Solver<'_> {
         let mut out = Vec::with_capacity(links.len());
         let mut stack: Vec<Link> = links.into_iter().rev().collect();
         while let Some(l) = stack.pop() {
+            if is_cluster(l.receiver) {
+                out.push(l);
+                continue;
+            }
             match self.h.get(l.receiver).children {
                 Children::Space(ids) => {
                     for c in ids.iter().rev() {
@@ -733,36 +947,85 @@ impl Solver<'_> {
         }
     }
 
+    /// Radiance coefficients of a link's source times its matrix: what the receiver gathers
+    /// (before the per-member cosines of a cluster receiver).
+    fn link_value(&self, l: &Link) -> Rgb {
+        let order = self.h.order;
+        match l.source {
+            Source::Light(_) => l.coef,
+            Source::Element(e) if is_cluster(e) => {
+                // Delayed pull: Σ_j w_j B_j over the emitter's members, coefficient by coefficient.
+                let mut out = ZERO;
+                for (m, w) in self.clusters.get(e).members.iter().zip(&l.emit_w) {
+                    let b = &self.h.get(*m).b;
+                    let w = f64::from(*w);
+                    for ch in 0..3 {
+                        for i in 0..order {
+                            out[ch][i] += w * b[ch][i];
+                        }
+                    }
+                }
+                out
+            }
+            Source::Element(e) => {
+                let b = &self.h.get(e).b;
+                let mut out = ZERO;
+                for ch in 0..3 {
+                    for i in 0..order {
+                        out[ch][i] = (0..order).map(|j| l.coef[i][j] * b[ch][j]).sum();
+                    }
+                }
+                out
+            }
+        }
+    }
+
+    /// The elements a link deposits on, with weights: the receiver itself, or each member of a
+    /// receiving cluster with its cosine (immediate push).
+    fn link_targets(&self, l: &Link) -> Vec<(ElemId, f64)> {
+        if is_cluster(l.receiver) {
+            let c = self.clusters.get(l.receiver);
+            c.members
+                .iter()
+                .zip(&l.control)
+                .map(|(m, w)| (*m, f64::from(*w)))
+                .collect()
+        } else {
+            vec![(l.receiver, 1.0)]
+        }
+    }
+
     /// Step 3: I_k = Σ_l I_kl·B_l (and light vectors), summed in link order.
     fn gather(&mut self) {
         let order = self.h.order;
-        let h = &self.h;
-        let contrib: Vec<Rgb> = self
+        let this = &*self;
+        let contrib: Vec<Rgb> = this
             .links
             .par_iter()
             .with_min_len(64)
-            .map(|l| match l.source {
-                Source::Light(_) => l.coef,
-                Source::Element(e) => {
-                    let b = &h.get(e).b;
-                    let mut out = ZERO;
-                    for ch in 0..3 {
-                        for i in 0..order {
-                            out[ch][i] = (0..order).map(|j| l.coef[i][j] * b[ch][j]).sum();
-                        }
-                    }
-                    out
-                }
-            })
+            .map(|l| this.link_value(l))
             .collect();
         for e in &mut self.h.elements {
             e.gathered = ZERO;
         }
         for (l, c) in self.links.iter().zip(contrib) {
-            let g = &mut self.h.elements[l.receiver as usize].gathered;
-            for ch in 0..3 {
-                for i in 0..order {
-                    g[ch][i] += c[ch][i];
+            if is_cluster(l.receiver) {
+                let members = &self.clusters.get(l.receiver).members;
+                for (m, w) in members.iter().zip(&l.control) {
+                    let g = &mut self.h.elements[*m as usize].gathered;
+                    let w = f64::from(*w);
+                    for ch in 0..3 {
+                        for i in 0..order {
+                            g[ch][i] += w * c[ch][i];
+                        }
+                    }
+                }
+            } else {
+                let g = &mut self.h.elements[l.receiver as usize].gathered;
+                for ch in 0..3 {
+                    for i in 0..order {
+                        g[ch][i] += c[ch][i];
+                    }
                 }
             }
         }
@@ -794,6 +1057,7 @@ impl Solver<'_> {
                 e.b = b;
             }
         }
+        self.clusters.update(&self.h);
         delta
     }
 

@@ -484,7 +484,12 @@ impl Transport {
     /// emitter: the integrand F(x) varies on the scale of that distance, and the tensor Gauss rule
     /// in each cell keeps its accuracy whatever the element's aspect ratio or closeness.
     /// Weights sum to 1.
-    fn receiver_points(&self, face: &PlacedFace, region: &Region, dist: f64) -> Vec<(DVec3, f64)> {
+    pub fn receiver_points(
+        &self,
+        face: &PlacedFace,
+        region: &Region,
+        dist: f64,
+    ) -> Vec<(DVec3, f64)> {
         let rule = self.rule(region);
         let Region::Quad { u0, u1, v0, v1 } = *region else {
             return face.sample_points(region, rule).collect();
@@ -583,12 +588,22 @@ impl Transport {
         out
     }
 
+    /// Emitted radiance of patch `patch` at time t: Lₑ times the object's emission scale,
+    /// interpolated linearly between frames.
+    #[must_use]
+    pub fn emission_at(&self, patch: u32, t: f64) -> [f64; 3] {
+        let p = &self.patches[patch as usize];
+        let scale = &self.objects[p.object as usize].emission_scale;
+        let k = lerp_track(scale, t, self.clock.fps, |a, b, s| a + s * (b - a)).unwrap_or(1.0);
+        p.emission.map(|v| v * k)
+    }
+
     fn boxes_meet(a: (DVec3, DVec3), b: (DVec3, DVec3)) -> bool {
         a.0.cmple(b.1).all() && b.0.cmple(a.1).all()
     }
 
     /// Swept world box of an element over an interval.
-    fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
+    pub fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
         let el = h.get(e);
         let p = &self.patches[el.patch as usize];
         let local = p.place(&glam::DAffine3::IDENTITY);
@@ -668,7 +683,7 @@ impl Transport {
 
     /// Point-to-element form factor with visibility: F_{dx→P_l} · (fraction of shadow rays from x
     /// to the emitter's sample points that are unblocked).
-    fn point_to_element(
+    pub fn point_to_element(
         &self,
         x: DVec3,
         n: DVec3,
@@ -933,5 +948,293 @@ impl Transport {
     #[must_use]
     pub fn region_area(&self, patch: u32, region: &Region, iv: Interval) -> f64 {
         self.place(patch, self.clock.mid(iv)).region_area(region)
+    }
+}
+
+/// A computed link with a cluster at one end or both (see [`crate::cluster`]).
+#[derive(Debug, Clone)]
+pub struct ClusterTransfer {
+    /// Interaction matrix over the whole animation (receiver basis × emitter basis).
+    pub matrix: Mat,
+    /// Largest geometric factor seen (without visibility); infinite when the ends overlap.
+    pub bound: f64,
+    /// For a cluster receiver: cosθᵢ of each member towards the emitter (time mean).
+    pub cosines: Vec<f32>,
+    /// For a cluster emitter: each member's weight (time mean of its geometric factor with
+    /// visibility, averaged over the receiver); the gather sums weight × member radiance.
+    pub emit_weights: Vec<f32>,
+}
+
+impl Transport {
+    /// Up to eight members of a cluster, evenly spread over its member list.
+    fn sampled(members: &[ElemId]) -> Vec<ElemId> {
+        let n = members.len();
+        let k = n.min(8);
+        (0..k).map(|i| members[i * n / k]).collect()
+    }
+
+    fn centroid_at(&self, h: &Hierarchy, e: ElemId, t: f64) -> (DVec3, DVec3) {
+        let el = h.get(e);
+        let f = self.place(el.patch, t);
+        let (p, n) = f.polygon(&el.region);
+        (p[..n].iter().copied().sum::<DVec3>() / n as f64, f.normal)
+    }
+
+    fn node_center(&self, h: &Hierarchy, cl: &crate::cluster::Clusters, id: u32, t: f64) -> DVec3 {
+        if crate::cluster::is_cluster(id) {
+            let c = cl.get(id);
+            let mut s = DVec3::ZERO;
+            let mut a = 0.0;
+            for &m in &c.members {
+                let w = h.get(m).area;
+                s += w * self.centroid_at(h, m, t).0;
+                a += w;
+            }
+            if a > 0.0 {
+                s / a
+            } else {
+                0.5 * (c.lo + c.hi)
+            }
+        } else {
+            self.centroid_at(h, id, t).0
+        }
+    }
+
+    /// Transfer of a link whose receiver `k` or emitter `l` is a cluster, over the whole
+    /// animation: I[i][j] = Σ_m w_m Φᵢ(t_m) Φⱼ(t_m) ḡ(t_m), with ḡ the mean geometric factor over the
+    /// receiver's sample points (face quadrature points, or sampled member centroids facing the
+    /// emitter for a cluster).
+    #[must_use]
+    pub fn cluster_transfer(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        l: u32,
+    ) -> ClusterTransfer {
+        use crate::cluster::is_cluster;
+        self.interactions.fetch_add(1, Ordering::Relaxed);
+        let iv = Interval::ROOT;
+        let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
+        let recv_members: Vec<ElemId> = if is_cluster(k) {
+            cl.get(k).members.clone()
+        } else {
+            Vec::new()
+        };
+        let mut cosines = vec![0f32; recv_members.len()];
+        let mut emit_w = vec![
+            0f32;
+            if is_cluster(l) {
+                cl.get(l).members.len()
+            } else {
+                0
+            }
+        ];
+        if k == l {
+            // A self-link always refines: nothing to compute.
+            return ClusterTransfer {
+                matrix: m,
+                bound: f64::INFINITY,
+                cosines,
+                emit_weights: emit_w,
+            };
+        }
+        let mut bound: f64 = 0.0;
+        // Static ends that no moving object can come between: one time node suffices.
+        let members_of = |id: u32| -> Vec<ElemId> {
+            if is_cluster(id) {
+                cl.get(id).members.clone()
+            } else {
+                vec![id]
+            }
+        };
+        let (mk, ml) = (members_of(k), members_of(l));
+        let all_static = mk.iter().chain(&ml).all(|&e| {
+            self.motions[self.patches[h.get(e).patch as usize].motion as usize].is_static()
+        });
+        let node_box = |id: u32| {
+            if is_cluster(id) {
+                (cl.get(id).lo, cl.get(id).hi)
+            } else {
+                self.element_box(h, id, iv)
+            }
+        };
+        let constant = self.clock.fixed.is_some()
+            || (all_static && {
+                let (a, b) = (node_box(k), node_box(l));
+                !self.moving_occluder_meets((a.0.min(b.0), a.1.max(b.1)), None, iv)
+            });
+        let nodes = if constant {
+            vec![(self.clock.mid(iv), 1.0)]
+        } else {
+            self.clock.nodes(iv, &self.time_rule, 4.0, 8)
+        };
+        for &(t, w) in &nodes {
+            let vis = self.visibility.at(t);
+            let c_emit = self.node_center(h, cl, l, t);
+            // Receiver sample points: (point, normal, patch, weight).
+            let pts: Vec<(DVec3, DVec3, u32, f64)> = if is_cluster(k) {
+                // Sample the members that face the emitter (the others receive nothing, and rays
+                // from them would cross their own object).
+                let facing: Vec<ElemId> = recv_members
+                    .iter()
+                    .copied()
+                    .filter(|&e| {
+                        let (x, n) = self.centroid_at(h, e, t);
+                        self.patches[h.get(e).patch as usize].two_sided || n.dot(c_emit - x) > 0.0
+                    })
+                    .collect();
+                let s = Self::sampled(if facing.is_empty() {
+                    &recv_members
+                } else {
+                    &facing
+                });
+                s.iter()
+                    .map(|&e| {
+                        let (x, _) = self.centroid_at(h, e, t);
+                        (
+                            x,
+                            (c_emit - x).normalize_or_zero(),
+                            h.get(e).patch,
+                            1.0 / s.len() as f64,
+                        )
+                    })
+                    .collect()
+            } else {
+                let ek = h.get(k);
+                let f = self.place(ek.patch, t);
+                self.receiver_points(&f, &ek.region, f64::INFINITY)
+                    .into_iter()
+                    .map(|(x, wt)| (x, f.normal, ek.patch, wt))
+                    .collect()
+            };
+            let mut g = 0.0;
+            if is_cluster(l) {
+                // Oriented emission (delayed pull): each member j contributes
+                // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ, kept as a per-member weight so that the gather
+                // uses the members' current radiance.
+                let c = cl.get(l);
+                let radius = 0.5 * (c.hi - c.lo).length();
+                let geo_members: Vec<(DVec3, DVec3, f64, bool)> = c
+                    .members
+                    .iter()
+                    .map(|&e| {
+                        let (y, ny) = self.centroid_at(h, e, t);
+                        (
+                            y,
+                            ny,
+                            h.get(e).area,
+                            self.patches[h.get(e).patch as usize].two_sided,
+                        )
+                    })
+                    .collect();
+                for &(x, n, rp, wt) in &pts {
+                    if (c_emit - x).length_squared() <= radius * radius {
+                        bound = f64::INFINITY;
+                    }
+                    let geos: Vec<f64> = geo_members
+                        .iter()
+                        .map(|&(y, ny, a, two)| {
+                            let d = y - x;
+                            let r2 = d.length_squared().max(1e-300);
+                            let r = r2.sqrt();
+                            let cx = (n.dot(d) / r).max(0.0);
+                            let mut cy = -ny.dot(d) / r;
+                            if two {
+                                cy = cy.abs();
+                            }
+                            a * cx * cy.max(0.0) / (std::f64::consts::PI * r2)
+                        })
+                        .collect();
+                    let total: f64 = geos.iter().sum();
+                    if total <= 0.0 {
+                        continue;
+                    }
+                    // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
+                    // weighted by their contribution.
+                    let mut order_idx: Vec<usize> =
+                        (0..geos.len()).filter(|&j| geos[j] > 0.0).collect();
+                    order_idx.sort_by(|&a, &b| geos[b].total_cmp(&geos[a]).then(a.cmp(&b)));
+                    order_idx.truncate(8);
+                    let rpatch = &self.patches[rp as usize];
+                    let (mut seen, mut wsum) = (0.0, 0.0);
+                    for &j in &order_idx {
+                        let e = c.members[j];
+                        let ep = &self.patches[h.get(e).patch as usize];
+                        if vis.visible(
+                            x,
+                            geo_members[j].0,
+                            [(rpatch.object, rpatch.face), (ep.object, ep.face)],
+                        ) {
+                            seen += geos[j];
+                        }
+                        wsum += geos[j];
+                    }
+                    self.rays
+                        .fetch_add(order_idx.len() as u64, Ordering::Relaxed);
+                    let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
+                    for (j, geo) in geos.iter().enumerate() {
+                        emit_w[j] += (w * wt * geo * v) as f32;
+                    }
+                    bound = bound.max(total);
+                    g += wt * total * v;
+                }
+            } else {
+                let el = h.get(l);
+                let fl = self.place(el.patch, t);
+                for &(x, n, rp, wt) in &pts {
+                    let (poly, cnt) = fl.polygon(&el.region);
+                    let geo = point_to_polygon(
+                        x,
+                        n,
+                        &poly[..cnt],
+                        fl.normal,
+                        self.patches[el.patch as usize].two_sided,
+                    );
+                    bound = bound.max(geo);
+                    if geo > 0.0 {
+                        g += wt
+                            * self.point_to_element(
+                                x,
+                                n,
+                                rp,
+                                &fl,
+                                &el.region,
+                                el.patch,
+                                vis.as_ref(),
+                            );
+                    }
+                }
+            }
+            if constant {
+                // I = ḡ·(1/|T|)∫ Φᵢ Φⱼ = ḡ·δᵢⱼ.
+                for i in 0..self.order {
+                    m[i][i] = g;
+                }
+            } else {
+                let s = self.clock.s(iv, t);
+                for i in 0..self.order {
+                    for j in 0..self.order {
+                        m[i][j] += w * phi(i, s) * phi(j, s) * g;
+                    }
+                }
+            }
+            // Oriented reception: each member's cosine towards the emitter's centre.
+            for (c, &e) in recv_members.iter().enumerate() {
+                let (x, n) = self.centroid_at(h, e, t);
+                let p = &self.patches[h.get(e).patch as usize];
+                let mut cos = n.dot((c_emit - x).normalize_or_zero());
+                if p.two_sided {
+                    cos = cos.abs();
+                }
+                cosines[c] += (w * cos.max(0.0)) as f32;
+            }
+        }
+        ClusterTransfer {
+            matrix: m,
+            bound,
+            cosines,
+            emit_weights: emit_w,
+        }
     }
 }

@@ -428,3 +428,91 @@ fn bad_input_gives_typed_errors() {
         Err(Error::Cancelled)
     ));
 }
+
+/// A face whose emission changes over the shot: its own radiance follows the emission track at
+/// every frame within the threshold times its peak (the emitter's time refinement criterion;
+/// the track is linear between frames, so M2 leaves are exact away from the frame kinks).
+#[test]
+fn animated_emission_is_followed() {
+    let frames = 12;
+    let mut scene = Scene::new(1, frames, 24.0);
+    scene.add_object(
+        "floor",
+        quad_mesh([
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "lamp",
+        quad_mesh([
+            [0.0, 0.0, 1.0],
+            [0.0, 1.0, 1.0],
+            [1.0, 1.0, 1.0],
+            [1.0, 0.0, 1.0],
+        ]),
+        [0.0; 3],
+        [1.0; 3],
+        vec![IDENTITY],
+    );
+    let track: Vec<f64> = (0..frames)
+        .map(|f| {
+            if f < 6 {
+                1.0 + f as f64
+            } else {
+                6.0 - 0.5 * (f - 6) as f64
+            }
+        })
+        .collect();
+    scene.objects[1].emission_scale = track.clone();
+    let settings = Settings::default();
+    let sol = run(&scene, &settings);
+    let peak = track.iter().copied().fold(0.0, f64::max);
+    for (f, want) in track.iter().enumerate() {
+        for v in &sol.corner_radiance(1)[f * 12..(f + 1) * 12] {
+            assert!(
+                (f64::from(*v) - want).abs() <= settings.threshold * peak,
+                "frame {f}: {v} vs {want}"
+            );
+        }
+    }
+}
+
+/// The experimental clustering keeps the closed-form identities: the uniform closed box and the
+/// area-mean identity with motion, at the same tolerances as without it.
+#[test]
+fn clustering_keeps_closed_form_identities() {
+    let settings = Settings {
+        clustering: true,
+        tolerance: 1e-6,
+        ..Settings::default()
+    };
+    let sol = run(&scenes::closed_box(0.5, 1.0), &settings);
+    for v in sol.corner_radiance(0) {
+        assert!((f64::from(*v) - 2.0).abs() / 2.0 < 1e-3, "{v}");
+    }
+    let rho = 0.5;
+    let scene = scenes::moving_box_room(rho, 12);
+    let sol = run(
+        &scene,
+        &Settings {
+            clustering: true,
+            ..Settings::default()
+        },
+    );
+    for f in 0..scene.frames.count {
+        let (b, e) = sol.area_means(f);
+        let bound = settings.threshold * rho / (1.0 - rho);
+        assert!(
+            (b[0] - e[0] / (1.0 - rho)).abs() <= bound,
+            "frame {f}: {} vs {}",
+            b[0],
+            e[0] / (1.0 - rho)
+        );
+    }
+}

@@ -1,0 +1,246 @@
+//! Lazy clustering (seed §3.3, §3.5; notes/theory.md §4): groups of faces that exchange light as
+//! one unit while they are far apart or dim, so that no O(n²) initial linking is needed.
+//!
+//! The solve starts from one root cluster holding every face and its self-link. Refining a cluster
+//! link splits the larger cluster lazily: the root first into one cluster per rigid motion (all
+//! static geometry is one motion), then by one octree step on the member centroids (a median
+//! split when they all fall in one octant); clusters of at most four faces split into the faces.
+//!
+//! Transfers (this implementation's choices, documented in docs/algorithm.md):
+//! - **emission** from a cluster is isotropic: a cluster of area A and area-mean radiance B̄
+//!   sends I(x) = B̄ · (A/4) · cosθ_x / (π r²) · Ṽ to a receiver point x (A/4 is the mean projected
+//!   area of a surface set over all directions), with r measured from the cluster's centre;
+//! - **reception** is oriented (immediate push): the irradiance arriving at a cluster, measured on
+//!   a plane facing the emitter, is handed to each contained face times its cosθᵢ towards the
+//!   emitter's centre;
+//! - Ṽ is the fraction of unblocked shadow rays between sampled member faces;
+//! - the oracle bounds a cluster link's error by ρ_max · B_max · g_max (g the geometric factor
+//!   without visibility, infinite when the boxes overlap), and refines above ε.
+//!
+//! Cluster links live over the whole animation; time refinement happens on face links.
+
+use crate::basis::Interval;
+use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
+use crate::transport::Transport;
+use glam::DVec3;
+
+/// Node ids with this bit set are clusters; others are elements.
+pub const CLUSTER_BIT: u32 = 1 << 31;
+
+/// Whether a node id names a cluster.
+#[must_use]
+pub fn is_cluster(id: u32) -> bool {
+    id & CLUSTER_BIT != 0
+}
+
+/// One cluster of faces.
+#[derive(Debug, Clone)]
+pub struct Cluster {
+    /// Root elements of the faces it holds.
+    pub members: Vec<ElemId>,
+    /// Child nodes once split (cluster ids with `CLUSTER_BIT`, or face roots).
+    pub children: Option<Vec<u32>>,
+    /// World box swept over the animation.
+    pub lo: DVec3,
+    /// World box swept over the animation.
+    pub hi: DVec3,
+    /// Total face area.
+    pub area: f64,
+    /// Area-mean radiance coefficients of the members.
+    pub b: Rgb,
+    /// Largest time-mean radiance of a member.
+    pub b_max: f64,
+    /// Largest reflectance of a member.
+    pub rho_max: f64,
+}
+
+/// All clusters of a solve.
+#[derive(Debug, Clone, Default)]
+pub struct Clusters {
+    /// The arena (index = id without `CLUSTER_BIT`).
+    pub nodes: Vec<Cluster>,
+}
+
+impl Clusters {
+    /// The root cluster over every face.
+    #[must_use]
+    pub fn with_root(tr: &Transport, h: &Hierarchy) -> Self {
+        let mut c = Clusters::default();
+        c.add(tr, h, h.roots.clone());
+        c
+    }
+
+    fn add(&mut self, tr: &Transport, h: &Hierarchy, members: Vec<ElemId>) -> u32 {
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        let mut area = 0.0;
+        let mut rho_max: f64 = 0.0;
+        for &m in &members {
+            let (a, b) = tr.element_box(h, m, Interval::ROOT);
+            lo = lo.min(a);
+            hi = hi.max(b);
+            area += h.get(m).area;
+            rho_max = tr.patches[h.get(m).patch as usize]
+                .rho
+                .iter()
+                .copied()
+                .fold(rho_max, f64::max);
+        }
+        let mut c = Cluster {
+            members,
+            children: None,
+            lo,
+            hi,
+            area,
+            b: ZERO,
+            b_max: 0.0,
+            rho_max,
+        };
+        c.refresh(h);
+        self.nodes.push(c);
+        (self.nodes.len() as u32 - 1) | CLUSTER_BIT
+    }
+
+    /// Cluster by node id.
+    #[must_use]
+    pub fn get(&self, id: u32) -> &Cluster {
+        &self.nodes[(id & !CLUSTER_BIT) as usize]
+    }
+
+    /// Half the diagonal of a cluster's box.
+    #[must_use]
+    pub fn radius(&self, id: u32) -> f64 {
+        let c = self.get(id);
+        0.5 * (c.hi - c.lo).length()
+    }
+
+    /// Children of a cluster, splitting it on first use (see the module documentation).
+    pub fn split(&mut self, id: u32, tr: &Transport, h: &Hierarchy) -> Vec<u32> {
+        if let Some(ch) = &self.get(id).children {
+            return ch.clone();
+        }
+        let members = self.get(id).members.clone();
+        let groups: Vec<Vec<ElemId>> = if members.len() <= 4 {
+            Vec::new()
+        } else {
+            let motion_of = |m: ElemId| {
+                let p = &tr.patches[h.get(m).patch as usize];
+                if tr.motions[p.motion as usize].is_static() {
+                    u32::MAX
+                } else {
+                    p.motion
+                }
+            };
+            let mut by_motion: Vec<(u32, Vec<ElemId>)> = Vec::new();
+            for &m in &members {
+                let k = motion_of(m);
+                match by_motion.iter_mut().find(|(key, _)| *key == k) {
+                    Some((_, v)) => v.push(m),
+                    None => by_motion.push((k, vec![m])),
+                }
+            }
+            if by_motion.len() > 1 {
+                by_motion.into_iter().map(|(_, v)| v).collect()
+            } else {
+                octree_step(tr, h, &members)
+            }
+        };
+        let children: Vec<u32> = if groups.is_empty() {
+            members
+        } else {
+            groups
+                .into_iter()
+                .map(|g| {
+                    if g.len() == 1 {
+                        g[0]
+                    } else {
+                        self.add(tr, h, g)
+                    }
+                })
+                .collect()
+        };
+        self.nodes[(id & !CLUSTER_BIT) as usize].children = Some(children.clone());
+        children
+    }
+
+    /// Refresh each cluster's area-mean radiance from its members.
+    pub fn update(&mut self, h: &Hierarchy) {
+        for c in &mut self.nodes {
+            c.refresh(h);
+        }
+    }
+}
+
+impl Cluster {
+    /// Area-mean radiance coefficients and the largest member radiance, from the members.
+    fn refresh(&mut self, h: &Hierarchy) {
+        let order = h.order;
+        let mut b = ZERO;
+        let mut b_max: f64 = 0.0;
+        for &m in &self.members {
+            let e = h.get(m);
+            for ch in 0..3 {
+                for i in 0..order {
+                    b[ch][i] += e.area * e.b[ch][i];
+                }
+                b_max = b_max.max(e.b[ch][0]);
+            }
+        }
+        let inv = if self.area > 0.0 {
+            1.0 / self.area
+        } else {
+            0.0
+        };
+        for ch in 0..3 {
+            for i in 0..order {
+                b[ch][i] *= inv;
+            }
+        }
+        self.b = b;
+        self.b_max = b_max;
+    }
+}
+
+/// One Christensen-style octree step on member centroids (at mid-animation); a median split on
+/// the longest axis when every centroid falls into one octant.
+fn octree_step(tr: &Transport, h: &Hierarchy, members: &[ElemId]) -> Vec<Vec<ElemId>> {
+    let t = tr.clock.mid(Interval::ROOT);
+    let centroid = |m: ElemId| {
+        let f = tr.place(h.get(m).patch, t);
+        let (p, n) = f.polygon(&h.get(m).region);
+        p[..n].iter().copied().sum::<DVec3>() / n as f64
+    };
+    let cs: Vec<DVec3> = members.iter().map(|&m| centroid(m)).collect();
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for c in &cs {
+        lo = lo.min(*c);
+        hi = hi.max(*c);
+    }
+    let mid = 0.5 * (lo + hi);
+    let mut oct: Vec<Vec<ElemId>> = vec![Vec::new(); 8];
+    for (m, c) in members.iter().zip(&cs) {
+        let k = usize::from(c.x > mid.x)
+            | (usize::from(c.y > mid.y) << 1)
+            | (usize::from(c.z > mid.z) << 2);
+        oct[k].push(*m);
+    }
+    oct.retain(|v| !v.is_empty());
+    if oct.len() > 1 {
+        return oct;
+    }
+    let ext = hi - lo;
+    let axis = if ext.x >= ext.y && ext.x >= ext.z {
+        0
+    } else if ext.y >= ext.z {
+        1
+    } else {
+        2
+    };
+    let mut idx: Vec<usize> = (0..members.len()).collect();
+    idx.sort_by(|&a, &b| cs[a][axis].total_cmp(&cs[b][axis]).then(a.cmp(&b)));
+    let half = idx.len() / 2;
+    vec![
+        idx[..half].iter().map(|&i| members[i]).collect(),
+        idx[half..].iter().map(|&i| members[i]).collect(),
+    ]
+}
