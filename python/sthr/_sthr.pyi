@@ -31,6 +31,7 @@ class _SettingsDict(TypedDict):
     max_time_level: int | None
     memory_budget_mb: float | None
     clustering: bool
+    skip_constant_kernels: bool
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -152,6 +153,7 @@ class Settings:
     max_time_level: int | None
     memory_budget_mb: float | None
     clustering: bool
+    skip_constant_kernels: bool
 
     def __init__(
         self,
@@ -171,6 +173,7 @@ class Settings:
         max_time_level: int | None = ...,
         memory_budget_mb: float | None = ...,
         clustering: bool = ...,
+        skip_constant_kernels: bool = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

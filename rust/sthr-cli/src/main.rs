@@ -104,6 +104,9 @@ struct SolveArgs {
     /// of faces (faster on large scenes; see docs/algorithm.md for its known limits).
     #[arg(long)]
     clustering: bool,
+    /// Turn off the time-constant-kernel skip (to measure what it saves).
+    #[arg(long)]
+    no_skip_constant: bool,
 }
 
 fn load(arg: &SceneArg) -> Result<(Scene, String)> {
@@ -114,6 +117,7 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
                 ("cornell", Some(n)) => scenes::cornell(n),
                 ("spots", Some(n)) => scenes::spots(n),
                 ("spots_fine", Some(n)) => scenes::spots_subdivided(n, 8),
+                ("mostly_static", Some(n)) => scenes::mostly_static(n),
                 ("moving_box_room", Some(n)) => scenes::moving_box_room(0.5, n),
                 ("case_a", Some(n)) => scenes::case_a(n),
                 ("case_b", Some(n)) => scenes::case_b(n),
@@ -196,6 +200,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     settings.threads = args.threads;
     settings.memory_budget_mb = args.memory_budget_mb;
     settings.clustering = args.clustering;
+    settings.skip_constant_kernels = !args.no_skip_constant;
 
     let progress = Arc::new(Progress::new());
     {

@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 15] = [
+pub(crate) const FIELDS: [&str; 16] = [
     "method",
     "order",
     "threshold",
@@ -24,6 +24,7 @@ pub(crate) const FIELDS: [&str; 15] = [
     "max_time_level",
     "memory_budget_mb",
     "clustering",
+    "skip_constant_kernels",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -125,6 +126,11 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
                     )
                 })?)
             };
+        }
+        "skip_constant_kernels" => {
+            s.skip_constant_kernels = value.extract::<bool>().map_err(|_| {
+                PyTypeError::new_err("setting 'skip_constant_kernels' must be a bool")
+            })?
         }
         "clustering" => {
             s.clustering = value
@@ -374,6 +380,16 @@ impl PySettings {
     #[setter]
     fn set_memory_budget_mb(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "memory_budget_mb", v)
+    }
+
+    /// Compute time-constant links once (default on; off only to measure what it saves).
+    #[getter]
+    fn skip_constant_kernels(&self) -> bool {
+        self.inner.skip_constant_kernels
+    }
+    #[setter]
+    fn set_skip_constant_kernels(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "skip_constant_kernels", v)
     }
 
     /// Experimental lazy clustering (default off).

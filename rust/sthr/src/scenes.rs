@@ -4,9 +4,11 @@ use crate::scene::{translation, Light, LightKind, Matrix4, Mesh, Scene, IDENTITY
 use std::f64::consts::PI;
 
 /// Names accepted by [`by_name`].
-pub const NAMES: [&str; 6] = [
+pub const NAMES: [&str; 8] = [
     "cornell",
     "spots",
+    "spots_fine",
+    "mostly_static",
     "closed_box",
     "moving_box_room",
     "case_a",
@@ -20,6 +22,7 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "cornell" => cornell(48),
         "spots" => spots(600),
         "spots_fine" => spots_subdivided(600, 8),
+        "mostly_static" => mostly_static(100),
         "closed_box" => closed_box(0.5, 1.0),
         "moving_box_room" => moving_box_room(0.5, 25),
         "case_a" => case_a(64),
@@ -413,6 +416,26 @@ pub fn spots_subdivided(frames: usize, n: usize) -> Scene {
             intensity: vec![60.0],
         });
     }
+    s
+}
+
+/// A mostly static scene: the SPOTS room and boxes lit by one static spotlight, with one small
+/// box (0.3 m) moving across the floor — the case where skipping what does not change pays most.
+#[must_use]
+pub fn mostly_static(frames: usize) -> Scene {
+    let mut s = spots(frames);
+    s.lights.truncate(1);
+    s.lights[0].direction.truncate(1);
+    let path: Vec<Matrix4> = (0..frames)
+        .map(|f| translation(1.0 + 5.0 * f as f64 / frames.max(2) as f64, 3.5, 0.0))
+        .collect();
+    s.add_object(
+        "mover",
+        box_mesh([0.0; 3], [0.3, 0.3, 0.3], false),
+        [0.55; 3],
+        [0.0; 3],
+        path,
+    );
     s
 }
 

@@ -52,6 +52,9 @@ pub struct Settings {
     /// instead of linking every pair of faces. Off by default until it passes the power-balance
     /// test (see docs/algorithm.md).
     pub clustering: bool,
+    /// Compute links whose kernel cannot change over their interval once, at one time
+    /// (DESIGN.md §5). Only turned off to measure what it saves.
+    pub skip_constant_kernels: bool,
 }
 
 impl Default for Settings {
@@ -72,6 +75,7 @@ impl Default for Settings {
             max_time_level: None,
             memory_budget_mb: None,
             clustering: false,
+            skip_constant_kernels: true,
         }
     }
 }

@@ -243,6 +243,8 @@ fn solve_clock(
         settings.visibility_points,
         skipped,
     );
+    let mut tr = tr;
+    tr.skip_constant = settings.skip_constant_kernels;
     let mut h = Hierarchy::new(order);
     let mut total_area = 0.0;
     for (pi, p) in tr.patches.iter().enumerate() {

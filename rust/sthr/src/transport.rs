@@ -265,6 +265,8 @@ pub struct ObjectInfo {
 
 /// Everything the kernels need, shared read-only by the worker threads.
 pub struct Transport {
+    /// Detect time-constant kernels (DESIGN.md §5); off only to measure what it saves.
+    pub skip_constant: bool,
     /// Input faces.
     pub patches: Vec<Patch>,
     /// Distinct rigid motions (index 0 may be static).
@@ -443,6 +445,7 @@ impl Transport {
             [1.0 / 3.0, 1.0 / 3.0],
         ];
         Transport {
+            skip_constant: true,
             lights: scene.lights.iter().map(LightTrack::new).collect(),
             patches,
             motions,
@@ -645,6 +648,9 @@ impl Transport {
     fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, iv: Interval) -> bool {
         if self.clock.fixed.is_some() {
             return true;
+        }
+        if !self.skip_constant {
+            return false;
         }
         let (mk, ml) = (
             self.patches[h.get(k).patch as usize].motion,
@@ -855,13 +861,22 @@ impl Transport {
         let p = &self.patches[ek.patch as usize];
         let recv = (p.object, p.face);
         let static_recv = self.motions[p.motion as usize].is_static();
+        // Constant when the light, the receiver and everything that could come between them are
+        // still: no moving object's swept box meets the box of the receiver and the light
+        // (a sun's shadow rays run to infinity, so any moving object counts there).
         let constant = self.clock.fixed.is_some()
-            || (self.lights[li].constant
-                && static_recv
-                && !self
-                    .objects
-                    .iter()
-                    .any(|o| !self.motions[o.motion as usize].is_static()));
+            || (self.skip_constant && self.lights[li].constant && static_recv && {
+                let (lo, hi) = self.element_box(h, k, ek.interval);
+                match self.lights[li].position.first() {
+                    Some(p) if !matches!(self.lights[li].kind, LightKind::Sun) => {
+                        !self.moving_occluder_meets((lo.min(*p), hi.max(*p)), None, ek.interval)
+                    }
+                    _ => !self
+                        .objects
+                        .iter()
+                        .any(|o| !self.motions[o.motion as usize].is_static()),
+                }
+            });
         let eval_mean = |t: f64| -> [f64; 3] {
             let f = self.place(ek.patch, t);
             let vis = self.visibility.at(t);
@@ -1060,7 +1075,7 @@ impl Transport {
             }
         };
         let constant = self.clock.fixed.is_some()
-            || (all_static && {
+            || (self.skip_constant && all_static && {
                 let (a, b) = (node_box(k), node_box(l));
                 !self.moving_occluder_meets((a.0.min(b.0), a.1.max(b.1)), None, iv)
             });
