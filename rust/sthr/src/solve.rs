@@ -401,7 +401,6 @@ impl Solver<'_> {
         self.compute(&mut links, "linking")?;
         // Radiance scale: the brightest first-bounce reflected radiance (time mean) of any
         // face; the threshold ε is relative to it. Only if nothing is lit, the brightest emission.
-        let order = self.h.order;
         let mut first = vec![[0.0f64; 3]; self.h.elements.len()];
         for l in &links {
             let v = self.link_value(l);
@@ -412,7 +411,6 @@ impl Solver<'_> {
                 }
             }
         }
-        let _ = order;
         if self.settings.clustering {
             // The initial cluster link says little about the first bounce: estimate it from
             // the brightest emissive faces (up to 64) with the analytic form factor from each

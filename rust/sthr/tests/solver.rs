@@ -274,13 +274,6 @@ fn moving_scene_matches_frame_by_frame() {
             ..settings.clone()
         },
     );
-    let all = |s: &Solution| {
-        (0..s.object_count())
-            .flat_map(|o| s.corner_radiance(o).to_vec())
-            .collect::<Vec<f32>>()
-    };
-    let (a, b) = (all(&st), all(&fbf));
-    let _ = (a, b);
     let mut worst: f64 = 0.0;
     for f in 0..scene.frames.count {
         let (mut num, mut den) = (0.0, 0.0);
