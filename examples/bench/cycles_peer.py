@@ -144,7 +144,8 @@ def build(bpy, scene: dict, n: int):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
     world = bpy.data.worlds.new("black")
-    world.use_nodes = True
+    if world.node_tree is None:
+        world.use_nodes = True
     bg = world.node_tree.nodes.get("Background")
     if bg is not None:
         bg.inputs["Color"].default_value = (0, 0, 0, 1)
@@ -157,7 +158,8 @@ def build(bpy, scene: dict, n: int):
         if key in materials:
             return materials[key]
         mat = bpy.data.materials.new(f"m{len(materials)}")
-        mat.use_nodes = True
+        if not mat.node_tree:
+            mat.use_nodes = True
         nt = mat.node_tree
         nt.nodes.clear()
         out = nt.nodes.new("ShaderNodeOutputMaterial")
@@ -303,6 +305,8 @@ def main() -> None:
     ap.add_argument("--ref-spp", type=int, default=2048, help="samples of the reference bake")
     ap.add_argument("--ref-seed", type=int, default=7919, help="seed of the reference (runs use 0)")
     ap.add_argument("--out", type=Path, default=Path("out/cycles"))
+    ap.add_argument("--reuse-reference", action="store_true",
+                    help="load OUT/reference.npy (and its time from OUT/reference_time.txt) instead of baking it again")
     args = ap.parse_args()
 
     import bpy
@@ -319,8 +323,16 @@ def main() -> None:
     print(f"[cycles_peer] {args.scene_json} → {frames} frames (stride {args.stride}), {len(w)} points, "
           f"{sum(len(ob.data.vertices) for ob, _ in objs)} vertices, load {os.getloadavg()[0]:.2f}", flush=True)
 
-    ref, t_ref = bake_all(bpy, objs, samples, place, frames, args.ref_spp, args.ref_seed)
-    np.save(args.out / "reference.npy", ref)
+    ref_file, ref_time_file = args.out / "reference.npy", args.out / "reference_time.txt"
+    if args.reuse_reference and ref_file.exists():
+        ref = np.load(ref_file)
+        if ref.shape != (frames, len(w), 3):
+            sys.exit(f"{ref_file}: shape {ref.shape}, expected {(frames, len(w), 3)}")
+        t_ref = float(ref_time_file.read_text()) if ref_time_file.exists() else float("nan")
+    else:
+        ref, t_ref = bake_all(bpy, objs, samples, place, frames, args.ref_spp, args.ref_seed)
+        np.save(ref_file, ref)
+        ref_time_file.write_text(f"{t_ref:.4f}\n")
     print(f"[cycles_peer] reference {args.ref_spp} spp: {t_ref:.1f} s", flush=True)
     probe = auto_probe(ref, w)
     fps = scene["frames"]["fps"]

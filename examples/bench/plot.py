@@ -24,6 +24,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 
 STYLE = {"haar": ("tab:red", "s"), "m2": ("tab:blue", "o"), "m3": ("tab:green", "^"), "fbf": ("black", "x")}
 
@@ -87,7 +88,13 @@ def speedups(curves, baseline, metric):
             if k == b:
                 continue
             t = time_at(fronts[k], e)
-            cells += [f"{t:.2f}", f"{t_b / t:.1f}×"] if t else ["–", "–"]
+            if t:
+                cells += [f"{t:.2f}", f"{t_b / t:.1f}×"]
+            elif fronts[k] and fronts[k][0][1] <= e:
+                # Even this method's fastest run is more accurate: the speed-up is at least this.
+                cells += [f"{fronts[k][0][0]:.2f}", f"≥{t_b / fronts[k][0][0]:.1f}×"]
+            else:
+                cells += ["–", "–"]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -120,6 +127,7 @@ def main():
     ax2.set_xlabel(args.metric.replace("_", " "))
     ax2.set_ylabel("flicker (mean Φ)")
     ax2.grid(True, which="both", alpha=0.3)
+    ax2.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     if args.title:
         fig.suptitle(args.title, fontsize=10)
     fig.tight_layout()

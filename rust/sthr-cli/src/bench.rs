@@ -60,6 +60,11 @@ pub struct BenchArgs {
     /// Smallest element area fraction of the reference solve.
     #[arg(long, default_value_t = 2e-5)]
     pub ref_min_area: f64,
+    /// Frame-by-frame reference on every K-th frame and the frame after it only (errors at frames
+    /// 0, K, 2K, …, flicker on the pairs (iK, iK+1)): a per-frame reference without the cost of
+    /// solving every frame at the reference settings. 0 = a reference at every frame.
+    #[arg(long, default_value_t = 0)]
+    pub ref_stride: usize,
     /// Cross-check the reference with the other method at the reference settings on every K-th
     /// frame (frame-by-frame check of a space-time reference; 0 = no check).
     #[arg(long, default_value_t = 0)]
@@ -307,8 +312,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
 
     let mut rows = Vec::new();
     let mut series = String::from("scene,method,order,threshold,point,frame,time_s,r,g,b\n");
-    let mut speedups =
-        String::from("scene,metric,error,baseline,baseline_time_s,method,method_time_s,speedup\n");
+    let mut speedups = String::from(
+        "scene,metric,error,baseline,baseline_time_s,method,method_time_s,speedup,at_least\n",
+    );
     let mut points_csv = String::from("scene,point,object,object_name,face,u,v,weight\n");
     for name in &args.scenes {
         let scene_rows = bench_scene(
@@ -370,6 +376,11 @@ fn bench_scene(
         }
     };
     let (scene, label) = load(&arg)?;
+    if args.ref_stride > 0 {
+        return bench_scene_strided(
+            args, &scene, &label, name, configs, series, speedups, points_csv,
+        );
+    }
     let report = scene.validate()?;
     let label_short = scene_label(name);
     let frames = scene.frames.count;
@@ -1011,33 +1022,32 @@ fn push_series(
 /// Every k-th frame of a scene (frame i of the result is frame i·k of the original, at the same
 /// time): per-frame tracks are subsampled, fps divided by k.
 fn subsample(scene: &Scene, k: usize) -> Scene {
+    subsample_from(scene, k, 0)
+}
+
+/// Frames `offset`, `offset + k`, … of a scene as a scene of their own, for frame-by-frame solves:
+/// frame i of the result holds the tracks of frame i·k + offset (a frame-by-frame solve evaluates
+/// the tracks at frame times only, so the shift of the clock by `offset` frames does not matter).
+fn subsample_from(scene: &Scene, k: usize, offset: usize) -> Scene {
     let n = scene.frames.count;
-    let m = n.div_ceil(k);
-    let pick = |len: usize| len == n && n > 1;
+    let m = n.saturating_sub(offset).div_ceil(k).max(1);
+    fn pick<T: Copy>(v: &mut Vec<T>, n: usize, k: usize, offset: usize) {
+        if v.len() == n && n > 1 {
+            *v = v.iter().skip(offset).step_by(k).copied().collect();
+        }
+    }
     let mut s = scene.clone();
     s.frames.count = m;
     s.frames.fps = scene.frames.fps / k as f64;
     for o in &mut s.objects {
-        if pick(o.world_from_object.len()) {
-            o.world_from_object = o.world_from_object.iter().step_by(k).copied().collect();
-        }
-        if pick(o.emission_scale.len()) {
-            o.emission_scale = o.emission_scale.iter().step_by(k).copied().collect();
-        }
+        pick(&mut o.world_from_object, n, k, offset);
+        pick(&mut o.emission_scale, n, k, offset);
     }
     for l in &mut s.lights {
-        if pick(l.position.len()) {
-            l.position = l.position.iter().step_by(k).copied().collect();
-        }
-        if pick(l.direction.len()) {
-            l.direction = l.direction.iter().step_by(k).copied().collect();
-        }
-        if pick(l.color.len()) {
-            l.color = l.color.iter().step_by(k).copied().collect();
-        }
-        if pick(l.intensity.len()) {
-            l.intensity = l.intensity.iter().step_by(k).copied().collect();
-        }
+        pick(&mut l.position, n, k, offset);
+        pick(&mut l.direction, n, k, offset);
+        pick(&mut l.color, n, k, offset);
+        pick(&mut l.intensity, n, k, offset);
     }
     s
 }
@@ -1121,18 +1131,264 @@ fn speedup_table(scene: &str, rows: &[Row], metric: &str, out: &mut String) {
                     let _ = write!(line, " {t:>9.2}s {:>7.2}×", t_base / t);
                     let _ = writeln!(
                         out,
-                        "{scene},{metric},{e:.6e},{base},{t_base:.4},{m},{t:.4},{:.4}",
+                        "{scene},{metric},{e:.6e},{base},{t_base:.4},{m},{t:.4},{:.4},false",
                         t_base / t
                     );
                 }
-                None => {
-                    let _ = write!(line, " {:>10} {:>8}", "–", "–");
-                    let _ = writeln!(out, "{scene},{metric},{e:.6e},{base},{t_base:.4},{m},,");
-                }
+                None => match fr.first() {
+                    // Even the method's fastest run is more accurate than `e`: the speed-up is at
+                    // least the ratio to that run's time.
+                    Some(&(t, e0)) if e0 <= e => {
+                        let _ = write!(line, " {t:>9.2}s {:>7}", format!("≥{:.1}×", t_base / t));
+                        let _ = writeln!(
+                            out,
+                            "{scene},{metric},{e:.6e},{base},{t_base:.4},{m},{t:.4},{:.4},true",
+                            t_base / t
+                        );
+                    }
+                    _ => {
+                        let _ = write!(line, " {:>10} {:>8}", "–", "–");
+                        let _ = writeln!(out, "{scene},{metric},{e:.6e},{base},{t_base:.4},{m},,,");
+                    }
+                },
             }
         }
         println!("{line}");
     }
+}
+
+/// Flicker on frame pairs: Φ_i = Σw|(a1 − a0) − (r1 − r0)| / Σw|r0| per pair, and the
+/// total-variation ratio over the pairs; (mean Φ, max Φ, TV ratio − 1).
+fn pair_flicker(a0: &[f32], a1: &[f32], r0: &[f32], r1: &[f32], w: &[f64]) -> (f64, f64, f64) {
+    let np = w.len();
+    let pairs = r1.len() / (3 * np).max(1);
+    let (mut fl, mut tv_a, mut tv_r) = (Vec::new(), 0.0, 0.0);
+    for i in 0..pairs {
+        let (mut num, mut den) = (0.0, 0.0);
+        for p in 0..np {
+            if w[p] <= 0.0 {
+                continue;
+            }
+            let k = i * np + p;
+            let (da, dr) = (lum(a1, k) - lum(a0, k), lum(r1, k) - lum(r0, k));
+            num += w[p] * (da - dr).abs();
+            den += w[p] * lum(r0, k).abs();
+            tv_a += w[p] * da.abs();
+            tv_r += w[p] * dr.abs();
+        }
+        fl.push(if den > 0.0 { num / den } else { num });
+    }
+    (
+        mean(fl.iter().copied()),
+        fl.iter().copied().fold(0.0, f64::max),
+        if tv_r > 0.0 {
+            tv_a / tv_r - 1.0
+        } else {
+            f64::NAN
+        },
+    )
+}
+
+/// Frames `list` of frames × np × 3 samples.
+fn pick_list(samples: &[f32], np: usize, list: &[usize]) -> Vec<f32> {
+    let mut out = Vec::with_capacity(list.len() * np * 3);
+    for &f in list {
+        out.extend_from_slice(&samples[f * np * 3..(f + 1) * np * 3]);
+    }
+    out
+}
+
+/// `bench_scene` with a frame-by-frame reference on frames iK and iK + 1 only (--ref-stride K).
+#[allow(clippy::too_many_arguments)]
+fn bench_scene_strided(
+    args: &BenchArgs,
+    scene: &Scene,
+    label: &str,
+    name: &str,
+    configs: &[Config],
+    series: &mut String,
+    speedups: &mut String,
+    points_csv: &mut String,
+) -> Result<Vec<Row>> {
+    let report = scene.validate()?;
+    let k = args.ref_stride;
+    let label_short = scene_label(name);
+    let frames = scene.frames.count;
+    let points = grid_points(
+        scene,
+        args.grid,
+        args.include_emitters,
+        &report.skipped_faces,
+    );
+    let np = points.len();
+    for (i, p) in points.iter().enumerate() {
+        let _ = writeln!(
+            points_csv,
+            "{label_short},{i},{},{},{},{},{},{:.6e}",
+            p.object, scene.objects[p.object].name, p.face, p.uv[0], p.uv[1], p.weight
+        );
+    }
+    let weights: Vec<f64> = points.iter().map(|p| p.weight).collect();
+    let corner_objects: Vec<usize> = (0..scene.objects.len())
+        .filter(|&o| {
+            args.include_emitters || scene.objects[o].emission.iter().all(|e| *e == [0.0; 3])
+        })
+        .collect();
+    let frames_a: Vec<usize> = (0..frames).step_by(k).collect();
+    let frames_b: Vec<usize> = frames_a
+        .iter()
+        .map(|f| f + 1)
+        .filter(|&f| f < frames)
+        .collect();
+    println!(
+        "== {label}: {frames} frames, {} faces, {np} grid points ({}×{} per face); frame-by-frame reference on {} frames (every {k}th and the next), machine load {:.2}",
+        scene.face_count(), args.grid, args.grid, frames_a.len() + frames_b.len(), load_avg()
+    );
+    let ref_cfg = Config {
+        label: "reference".into(),
+        method: Method::FrameByFrame,
+        order: 1,
+        threshold: args.ref_threshold,
+        min_area: args.ref_min_area,
+    };
+    let (sol_a, t_a) = run_solve(&subsample_from(scene, k, 0), &ref_cfg, args.threads)?;
+    let ref_a = sample_grid(&sol_a, &points, frames_a.len());
+    let ref_corners = gather_corners(&sol_a, &corner_objects, frames_a.len());
+    let (sol_b, t_b) = if frames_b.is_empty() {
+        (None, 0.0)
+    } else {
+        let (s, t) = run_solve(&subsample_from(scene, k, 1), &ref_cfg, args.threads)?;
+        (Some(s), t)
+    };
+    let ref_b = sol_b
+        .as_ref()
+        .map_or_else(Vec::new, |s| sample_grid(s, &points, frames_b.len()));
+    let st = sol_a.stats();
+    let ref_row = Row {
+        scene: label_short.clone(),
+        frames: frames_a.len() + frames_b.len(),
+        method: format!("reference_fbf_every_{k}"),
+        order: 1,
+        threshold: ref_cfg.threshold,
+        min_area: ref_cfg.min_area,
+        time_s: t_a + t_b,
+        refine_s: st.refine_seconds,
+        peak_mem_mb: st.peak_memory_mb,
+        elements: st.elements,
+        links: st.links,
+        light_links: st.light_links,
+        rays: st.shadow_rays,
+        converged: st.converged,
+        threads: st.threads,
+        load_avg: load_avg(),
+        ..Row::default()
+    };
+    report_row(&ref_row, &args.metric);
+    let mut rows = vec![ref_row];
+    let probe = match &args.probe {
+        Some(s) => parse_probe(s, scene, &points)?,
+        None => auto_probe(&ref_a, &weights, frames_a.len()),
+    };
+    let pp = points[probe];
+    println!(
+        "   probe point {probe}: {} face {} uv ({:.3}, {:.3})",
+        scene.objects[pp.object].name, pp.face, pp.uv[0], pp.uv[1]
+    );
+    for (i, &f) in frames_a.iter().enumerate() {
+        let j = 3 * (i * np + probe);
+        let _ = writeln!(
+            series,
+            "{label_short},reference,1,{},{probe},{f},{:.5},{:.6e},{:.6e},{:.6e}",
+            ref_cfg.threshold,
+            scene.frames.time(f),
+            ref_a[j],
+            ref_a[j + 1],
+            ref_a[j + 2]
+        );
+    }
+    drop((sol_a, sol_b));
+    let measure_strided = |cfg: &Config, sol: &Solution, t: f64| -> Row {
+        let grid = sample_grid(sol, &points, frames);
+        let a = pick_list(&grid, np, &frames_a);
+        let mut g = grid_errors(&a, &ref_a, &weights, frames_a.len());
+        let b = pick_list(&grid, np, &frames_b);
+        let a0 = pick_list(&grid, np, &frames_a[..frames_b.len()]);
+        let r0 = &ref_a[..frames_b.len() * np * 3];
+        (g.flicker_mean, g.flicker_max, g.tv_ratio) = pair_flicker(&a0, &b, r0, &ref_b, &weights);
+        let c = gather_corners(sol, &corner_objects, frames);
+        let nc = c.len() / frames.max(1) / 3;
+        let ca = pick_list(&c, nc, &frames_a);
+        let e = sthr::metrics::relative_errors(&ca, &ref_corners, frames_a.len());
+        let corner = ErrorStats {
+            l1_mean: mean(e.iter().map(|x| x.0)),
+            l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
+            l2_mean: mean(e.iter().map(|x| x.1)),
+            l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
+            flicker_mean: f64::NAN,
+            ..ErrorStats::default()
+        };
+        let (jump_half, jump_max) = jumps(sol, &points, &weights, &grid, frames);
+        let s = sol.stats();
+        Row {
+            scene: label_short.clone(),
+            frames,
+            method: cfg.label.clone(),
+            order: s.order,
+            threshold: cfg.threshold,
+            min_area: cfg.min_area,
+            time_s: t,
+            refine_s: s.refine_seconds,
+            peak_mem_mb: s.peak_memory_mb,
+            model_mem_mb: (s.element_bytes + s.link_bytes) as f64 / 1e6,
+            elements: s.elements,
+            leaves: s.leaves,
+            links: s.links,
+            light_links: s.light_links,
+            rays: s.shadow_rays,
+            interactions: s.interactions,
+            iterations: s.iterations,
+            converged: s.converged,
+            grid: g,
+            corner,
+            jump_half,
+            jump_max,
+            threads: s.threads,
+            load_avg: load_avg(),
+        }
+    };
+    if args.check_stride > 0 {
+        // Cross-check: space-time at the reference threshold and floor, order --ref-order.
+        let check = Config {
+            label: "reference_check_space_time".into(),
+            method: Method::SpaceTime,
+            order: args.ref_order,
+            ..ref_cfg.clone()
+        };
+        let (sol, t) = run_solve(scene, &check, args.threads)?;
+        let row = measure_strided(&check, &sol, t);
+        report_row(&row, &args.metric);
+        rows.push(row);
+    }
+    let mut sweep = Vec::new();
+    for cfg in configs {
+        let (sol, t) = run_solve(scene, cfg, args.threads)?;
+        let row = measure_strided(cfg, &sol, t);
+        report_row(&row, &args.metric);
+        push_series(
+            series,
+            &label_short,
+            &cfg.label,
+            cfg.order,
+            cfg.threshold,
+            probe,
+            &sample_grid(&sol, &points[probe..=probe], frames),
+            scene,
+        );
+        sweep.push(row);
+    }
+    speedup_table(&label_short, &sweep, &args.metric, speedups);
+    rows.extend(sweep);
+    Ok(rows)
 }
 
 /// Read a little-endian float32 C-order .npy file: (shape, data).
