@@ -152,35 +152,15 @@ impl Solution {
     /// (notes/theory.md §1.7).
     #[must_use]
     pub fn area_means(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
-        let part = self.part_for(frame);
-        let (h, tr) = (&part.hierarchy, &part.transport);
-        let t = self.frames.time(frame);
         let (mut b, mut e, mut area) = ([0.0; 3], [0.0; 3], 0.0);
-        for &root in &h.roots {
-            let mut stack = vec![root];
-            while let Some(id) = stack.pop() {
-                let el = h.get(id);
-                match el.children {
-                    crate::hierarchy::Children::Space(ids) => stack.extend(ids),
-                    crate::hierarchy::Children::Time(ids) => {
-                        stack.push(ids[el.interval.child_of(t, tr.clock.duration)])
-                    }
-                    crate::hierarchy::Children::None => {
-                        let s = tr.clock.s(el.interval, t);
-                        for ch in 0..3 {
-                            b[ch] += el.area * crate::basis::eval(&el.b[ch], h.order, s);
-                            e[ch] += el.area * crate::basis::eval(&el.emission[ch], h.order, s);
-                        }
-                        area += el.area;
-                    }
-                }
+        self.for_each_leaf(frame, |a, _, bl, el| {
+            for ch in 0..3 {
+                b[ch] += a * bl[ch];
+                e[ch] += a * el[ch];
             }
-        }
-        for ch in 0..3 {
-            b[ch] /= area;
-            e[ch] /= area;
-        }
-        (b, e)
+            area += a;
+        });
+        (b.map(|v| v / area), e.map(|v| v / area))
     }
 
     /// Power balance at frame index `frame`, per channel, in units of radiance × area:
@@ -189,10 +169,23 @@ impl Solution {
     /// faces with ρ = 0 in some channel are left out of that channel's absorbed sum.
     #[must_use]
     pub fn energy(&self, frame: usize) -> ([f64; 3], [f64; 3]) {
+        let (mut emitted, mut absorbed) = ([0.0; 3], [0.0; 3]);
+        self.for_each_leaf(frame, |a, rho, b, e| {
+            for ch in 0..3 {
+                emitted[ch] += a * e[ch];
+                if rho[ch] > 0.0 {
+                    absorbed[ch] += a * (1.0 - rho[ch]) * (b[ch] - e[ch]) / rho[ch];
+                }
+            }
+        });
+        (emitted, absorbed)
+    }
+
+    /// Visit every leaf under frame `frame`'s time: (area, reflectance, radiance, emission).
+    fn for_each_leaf(&self, frame: usize, mut f: impl FnMut(f64, [f64; 3], [f64; 3], [f64; 3])) {
         let part = self.part_for(frame);
         let (h, tr) = (&part.hierarchy, &part.transport);
         let t = self.frames.time(frame);
-        let (mut emitted, mut absorbed) = ([0.0; 3], [0.0; 3]);
         for &root in &h.roots {
             let rho = tr.patches[h.get(root).patch as usize].rho;
             let mut stack = vec![root];
@@ -205,19 +198,14 @@ impl Solution {
                     }
                     crate::hierarchy::Children::None => {
                         let s = tr.clock.s(el.interval, t);
-                        for ch in 0..3 {
-                            let b = crate::basis::eval(&el.b[ch], h.order, s);
-                            let e = crate::basis::eval(&el.emission[ch], h.order, s);
-                            emitted[ch] += el.area * e;
-                            if rho[ch] > 0.0 {
-                                absorbed[ch] += el.area * (1.0 - rho[ch]) * (b - e) / rho[ch];
-                            }
-                        }
+                        let b = [0, 1, 2].map(|ch| crate::basis::eval(&el.b[ch], h.order, s));
+                        let e =
+                            [0, 1, 2].map(|ch| crate::basis::eval(&el.emission[ch], h.order, s));
+                        f(el.area, rho, b, e);
                     }
                 }
             }
         }
-        (emitted, absorbed)
     }
 
     fn reconstruct(&mut self, scene: &Scene, smoothing_angle: f64) {
