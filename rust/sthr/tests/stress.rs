@@ -404,3 +404,118 @@ proptest! {
         }
     }
 }
+
+/// Mean form factor from object 0 to object 1 of a static two-object scene (all faces).
+fn ff(scene: &Scene) -> f64 {
+    use sthr::basis::Interval;
+    use sthr::geometry::Region;
+    use sthr::hierarchy::{Hierarchy, ZERO};
+    use sthr::transport::{Clock, Transport};
+    let clock = Clock {
+        duration: 1.0 / 24.0,
+        fps: 24.0,
+        fixed: None,
+        max_level: 0,
+    };
+    let tr = Transport::new(scene, clock, 1, 3, 2, 2, &[]);
+    let mut h = Hierarchy::new(1);
+    for (pi, p) in tr.patches.iter().enumerate() {
+        let r = Region::whole(p.n as usize);
+        let a = tr.region_area(pi as u32, &r, Interval::ROOT);
+        h.add_root(pi as u32, r, a, ZERO);
+    }
+    let (mut num, mut den) = (0.0, 0.0);
+    for k in 0..tr.patches.len() {
+        if tr.patches[k].object != 0 {
+            continue;
+        }
+        let a = h.get(k as u32).area;
+        den += a;
+        for l in 0..tr.patches.len() {
+            if tr.patches[l].object == 1 {
+                let f = tr.element_transfer(&h, k as u32, l as u32).matrix[0][0];
+                assert!(f.is_finite() && f >= 0.0, "form factor {f}");
+                num += a * f;
+            }
+        }
+    }
+    num / den
+}
+
+fn pair(a: sthr::Mesh, b: sthr::Mesh) -> Scene {
+    let mut s = Scene::new(1, 1, 24.0);
+    s.add_object("a", a, [0.5; 3], [0.0; 3], vec![IDENTITY]);
+    s.add_object("b", b, [0.5; 3], [1.0; 3], vec![IDENTITY]);
+    s
+}
+
+/// theory §1.2 closed form for parallel, equal, opposed rectangles.
+fn parallel_closed_form(a: f64, b: f64, c: f64) -> f64 {
+    let (x, y) = (a / c, b / c);
+    let pi = std::f64::consts::PI;
+    2.0 / (pi * x * y)
+        * ((((1.0 + x * x) * (1.0 + y * y)) / (1.0 + x * x + y * y))
+            .sqrt()
+            .ln()
+            + x * (1.0 + y * y).sqrt() * (x / (1.0 + y * y).sqrt()).atan()
+            + y * (1.0 + x * x).sqrt() * (y / (1.0 + x * x).sqrt()).atan()
+            - x * x.atan()
+            - y * y.atan())
+}
+
+/// Near-singular geometry (theory §7.1): no form factor above its closed form (beyond the
+/// quadrature's error) and none above 1, at gaps down to 1e-4 of the size; coincident and
+/// interpenetrating faces give finite values in [0, 1].
+#[test]
+fn near_singular_form_factors() {
+    let up = |z: f64| quad_mesh([[0.0, 0.0, z], [1.0, 0.0, z], [1.0, 1.0, z], [0.0, 1.0, z]]);
+    let down = |z: f64| quad_mesh([[0.0, 0.0, z], [0.0, 1.0, z], [1.0, 1.0, z], [1.0, 0.0, z]]);
+    for gap in [1e-1, 1e-2, 1e-3, 1e-4] {
+        let f = ff(&pair(up(0.0), down(gap)));
+        let exact = parallel_closed_form(1.0, 1.0, gap);
+        // The point form factor F(x) differs from 1 only in a band of width ~gap along the
+        // edges, where it lies in [¼, 1]; a rule whose points miss that band errs by at most the
+        // band's share of the area times ¾ (4·gap·¾ = 3·gap), plus the rule's own 1e-3.
+        assert!(
+            f <= 1.0 && (f - exact).abs() <= 3.0 * gap + 1e-3,
+            "gap {gap}: {f} vs {exact}"
+        );
+    }
+    // Coincident, facing each other (same plane): nothing passes; facing the same way: nothing.
+    assert_eq!(ff(&pair(up(0.0), down(0.0))), 0.0);
+    assert_eq!(ff(&pair(up(0.0), up(0.0))), 0.0);
+    // Interpenetrating: a vertical quad through the middle of a horizontal one.
+    let cross = quad_mesh([
+        [0.5, -0.5, -0.5],
+        [0.5, 1.5, -0.5],
+        [0.5, 1.5, 0.5],
+        [0.5, -0.5, 0.5],
+    ]);
+    let f = ff(&pair(up(0.0), cross));
+    assert!((0.0..=1.0).contains(&f), "{f}");
+    // Row sums of a closed box never exceed 1 (+ quadrature error).
+    let mut s = Scene::new(1, 1, 24.0);
+    let mesh = box_mesh([0.0; 3], [1.0, 2.0, 0.5], true);
+    for (i, f) in [0usize, 1, 2, 3, 4, 5].iter().enumerate() {
+        let sub = sthr::Mesh {
+            positions: mesh.positions.clone(),
+            face_sizes: vec![4],
+            face_indices: mesh.face_indices[4 * f..4 * f + 4].to_vec(),
+        };
+        s.add_object(format!("wall{i}"), sub, [0.5; 3], [1.0; 3], vec![IDENTITY]);
+    }
+    for k in 0..6 {
+        let mut row = 0.0;
+        for l in 0..6 {
+            if k != l {
+                let mut two = Scene::new(1, 1, 24.0);
+                two.objects = vec![s.objects[k].clone(), s.objects[l].clone()];
+                row += ff(&two);
+            }
+        }
+        assert!(
+            row <= 1.0 + 1e-4 && row >= 1.0 - 1e-3,
+            "wall {k}: row sum {row}"
+        );
+    }
+}
