@@ -514,7 +514,7 @@ fn near_singular_form_factors() {
             }
         }
         assert!(
-            row <= 1.0 + 1e-4 && row >= 1.0 - 1e-3,
+            (1.0 - 1e-3..=1.0 + 1e-4).contains(&row),
             "wall {k}: row sum {row}"
         );
     }
