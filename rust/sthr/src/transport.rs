@@ -482,7 +482,7 @@ impl Transport {
         }
     }
 
-    /// Receiver quadrature points of a region. A quad region is cut into cells (up to 4 per
+    /// Receiver quadrature points of a region. A quad region is cut into cells (up to 8 per
     /// side) so that cells are near-square and no larger than twice their distance `dist` to the
     /// emitter: the integrand F(x) varies on the scale of that distance, and the tensor Gauss rule
     /// in each cell keeps its accuracy whatever the element's aspect ratio or closeness.
@@ -507,7 +507,7 @@ impl Transport {
             } else {
                 1.0
             };
-            by_aspect.max(by_distance).clamp(1.0, 4.0) as usize
+            by_aspect.max(by_distance).clamp(1.0, 8.0) as usize
         };
         let (nu, nv) = (cells(lu, lv), cells(lv, lu));
         let mut out = Vec::with_capacity(nu * nv * rule.points.len());

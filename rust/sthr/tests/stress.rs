@@ -473,6 +473,7 @@ fn near_singular_form_factors() {
     for gap in [1e-1, 1e-2, 1e-3, 1e-4] {
         let f = ff(&pair(up(0.0), down(gap)));
         let exact = parallel_closed_form(1.0, 1.0, gap);
+        eprintln!("parallel unit squares at gap {gap}: F = {f:.6}, closed form {exact:.6}");
         // The point form factor F(x) differs from 1 only in a band of width ~gap along the
         // edges, where it lies in [¼, 1]; a rule whose points miss that band errs by at most the
         // band's share of the area times ¾ (4·gap·¾ = 3·gap), plus the rule's own 1e-3.
