@@ -182,15 +182,20 @@ def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings:
     for i, mat in enumerate(slots):
         table_rho[i], table_emit[i] = material_radiometry(mat, warnings)
     face_slot = np.clip(material_index[layout.face_polygons], 0, len(table_rho) - 1)
+    emission = table_emit[face_slot]
     return ExportedMesh(
         name=ob.name,
         vertices=co,
         face_sizes=layout.face_sizes,
         face_indices=layout.face_indices,
         reflectance=table_rho[face_slot],
-        emission=table_emit[face_slot],
+        emission=emission,
         world_from_object=np.zeros((0, 4, 4)),
         layout=layout,
+        # Cycles emits from both sides of an emissive mesh face (measured: a plane above a
+        # downward-facing emissive quad receives what a plane below it does), so emissive
+        # meshes are solved two-sided to match what Blender renders.
+        two_sided=bool((emission > 0.0).any()),
     )
 
 
