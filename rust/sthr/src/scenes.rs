@@ -100,6 +100,16 @@ pub fn grid_mesh(c: [[f64; 3]; 4], n: usize) -> Mesh {
     }
 }
 
+/// The unit square [0, 1]² in the plane z, facing +z (`up`) or −z.
+#[must_use]
+pub fn unit_square(z: f64, up: bool) -> Mesh {
+    if up {
+        quad_mesh([[0.0, 0.0, z], [1.0, 0.0, z], [1.0, 1.0, z], [0.0, 1.0, z]])
+    } else {
+        quad_mesh([[0.0, 0.0, z], [0.0, 1.0, z], [1.0, 1.0, z], [1.0, 0.0, z]])
+    }
+}
+
 /// A single quad (counter-clockwise corners).
 #[must_use]
 pub fn quad_mesh(corners: [[f64; 3]; 4]) -> Mesh {

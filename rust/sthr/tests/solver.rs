@@ -4,7 +4,7 @@ use sthr::basis::Interval;
 use sthr::geometry::Region;
 use sthr::hierarchy::{Hierarchy, ZERO};
 use sthr::scene::{translation, Matrix4, Scene, IDENTITY};
-use sthr::scenes::{self, box_mesh, quad_mesh};
+use sthr::scenes::{self, box_mesh, quad_mesh, unit_square};
 use sthr::transport::{Clock, Transport};
 use sthr::{solve, Method, Progress, Settings, Solution};
 
@@ -133,12 +133,7 @@ fn reciprocity_of_interaction_matrices() {
     let mut scene = Scene::new(0, frames, 8.0);
     scene.add_object(
         "floor",
-        quad_mesh([
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [1.0, 1.0, 0.0],
-            [0.0, 1.0, 0.0],
-        ]),
+        unit_square(0.0, true),
         [0.5; 3],
         [0.0; 3],
         vec![IDENTITY],
@@ -146,18 +141,7 @@ fn reciprocity_of_interaction_matrices() {
     let path: Vec<Matrix4> = (0..frames)
         .map(|f| translation(0.1 * f as f64, 0.0, 1.0))
         .collect();
-    scene.add_object(
-        "slider",
-        quad_mesh([
-            [0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [1.0, 1.0, 0.0],
-            [1.0, 0.0, 0.0],
-        ]),
-        [0.5; 3],
-        [1.0; 3],
-        path,
-    );
+    scene.add_object("slider", unit_square(0.0, false), [0.5; 3], [1.0; 3], path);
     for order in 1..=3 {
         let clock = Clock {
             duration: 1.0,
@@ -431,24 +415,14 @@ fn animated_emission_is_followed() {
     let mut scene = Scene::new(1, frames, 24.0);
     scene.add_object(
         "floor",
-        quad_mesh([
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [1.0, 1.0, 0.0],
-            [0.0, 1.0, 0.0],
-        ]),
+        unit_square(0.0, true),
         [0.5; 3],
         [0.0; 3],
         vec![IDENTITY],
     );
     scene.add_object(
         "lamp",
-        quad_mesh([
-            [0.0, 0.0, 1.0],
-            [0.0, 1.0, 1.0],
-            [1.0, 1.0, 1.0],
-            [1.0, 0.0, 1.0],
-        ]),
+        unit_square(1.0, false),
         [0.0; 3],
         [1.0; 3],
         vec![IDENTITY],

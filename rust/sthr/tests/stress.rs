@@ -4,7 +4,7 @@
 
 use proptest::prelude::*;
 use sthr::scene::{translation, Matrix4, Scene, IDENTITY};
-use sthr::scenes::{self, box_mesh, quad_mesh};
+use sthr::scenes::{self, box_mesh, quad_mesh, unit_square};
 use sthr::{solve, Error, Progress, Settings, Solution};
 
 fn run(scene: &Scene, settings: &Settings) -> Solution {
@@ -241,24 +241,14 @@ fn degenerate_meshes() {
     let mut open = Scene::new(1, 1, 24.0);
     open.add_object(
         "floor_flipped",
-        quad_mesh([
-            [0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [1.0, 1.0, 0.0],
-            [1.0, 0.0, 0.0],
-        ]),
+        unit_square(0.0, false),
         [0.5; 3],
         [0.0; 3],
         vec![IDENTITY],
     );
     open.add_object(
         "lamp",
-        quad_mesh([
-            [0.0, 0.0, 1.0],
-            [0.0, 1.0, 1.0],
-            [1.0, 1.0, 1.0],
-            [1.0, 0.0, 1.0],
-        ]),
+        unit_square(1.0, false),
         [0.0; 3],
         [1.0; 3],
         vec![IDENTITY],
@@ -468,8 +458,8 @@ fn parallel_closed_form(a: f64, b: f64, c: f64) -> f64 {
 /// interpenetrating faces give finite values in [0, 1].
 #[test]
 fn near_singular_form_factors() {
-    let up = |z: f64| quad_mesh([[0.0, 0.0, z], [1.0, 0.0, z], [1.0, 1.0, z], [0.0, 1.0, z]]);
-    let down = |z: f64| quad_mesh([[0.0, 0.0, z], [0.0, 1.0, z], [1.0, 1.0, z], [1.0, 0.0, z]]);
+    let up = |z: f64| unit_square(z, true);
+    let down = |z: f64| unit_square(z, false);
     for gap in [1e-1, 1e-2, 1e-3, 1e-4] {
         let f = ff(&pair(up(0.0), down(gap)));
         let exact = parallel_closed_form(1.0, 1.0, gap);
