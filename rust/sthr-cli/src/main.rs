@@ -40,6 +40,9 @@ enum Command {
         /// Built-in scene name.
         #[arg(long)]
         scene: String,
+        /// Override the number of frames of the built-in scene.
+        #[arg(long)]
+        frames: Option<usize>,
         /// Output file.
         file: PathBuf,
     },
@@ -100,10 +103,10 @@ struct SolveArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Experimental lazy clustering: start from the root cluster instead of linking every pair
-    /// of faces (faster on large scenes; see docs/algorithm.md for its known limits).
+    /// Turn lazy clustering off: link every pair of faces at the start (O(n²), for comparison;
+    /// see docs/algorithm.md).
     #[arg(long)]
-    clustering: bool,
+    no_clustering: bool,
     /// Turn off the time-constant-kernel skip (to measure what it saves).
     #[arg(long)]
     no_skip_constant: bool,
@@ -117,6 +120,7 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
                 ("cornell", Some(n)) => scenes::cornell(n),
                 ("spots", Some(n)) => scenes::spots(n),
                 ("spots_fine", Some(n)) => scenes::spots_subdivided(n, 8),
+                ("spots_2k", Some(n)) => scenes::spots_subdivided(n, 18),
                 ("mostly_static", Some(n)) => scenes::mostly_static(n),
                 ("moving_box_room", Some(n)) => scenes::moving_box_room(0.5, n),
                 ("case_a", Some(n)) => scenes::case_a(n),
@@ -168,8 +172,16 @@ fn main() -> Result<()> {
                 report.skipped_faces.len()
             );
         }
-        Command::Export { scene, file } => {
-            let s = scenes::by_name(&scene).with_context(|| format!("unknown scene '{scene}'"))?;
+        Command::Export {
+            scene,
+            frames,
+            file,
+        } => {
+            let (s, _) = load(&SceneArg {
+                file: None,
+                scene: Some(scene),
+                frames,
+            })?;
             std::fs::write(&file, s.to_json())
                 .with_context(|| format!("writing {}", file.display()))?;
             println!("wrote {}", file.display());
@@ -199,7 +211,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     }
     settings.threads = args.threads;
     settings.memory_budget_mb = args.memory_budget_mb;
-    settings.clustering = args.clustering;
+    settings.clustering = !args.no_clustering;
     settings.skip_constant_kernels = !args.no_skip_constant;
 
     let progress = Arc::new(Progress::new());

@@ -392,7 +392,7 @@ impl PySettings {
         self.update(py, "skip_constant_kernels", v)
     }
 
-    /// Experimental lazy clustering (default off).
+    /// Lazy clustering (seed §3.3, §3.5; default on).
     #[getter]
     fn clustering(&self) -> bool {
         self.inner.clustering

@@ -4,10 +4,11 @@ use crate::scene::{translation, Light, LightKind, Matrix4, Mesh, Scene, IDENTITY
 use std::f64::consts::PI;
 
 /// Names accepted by [`by_name`].
-pub const NAMES: [&str; 8] = [
+pub const NAMES: [&str; 9] = [
     "cornell",
     "spots",
     "spots_fine",
+    "spots_2k",
     "mostly_static",
     "closed_box",
     "moving_box_room",
@@ -22,6 +23,7 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "cornell" => cornell(48),
         "spots" => spots(600),
         "spots_fine" => spots_subdivided(600, 8),
+        "spots_2k" => spots_subdivided(600, 18),
         "mostly_static" => mostly_static(100),
         "closed_box" => closed_box(0.5, 1.0),
         "moving_box_room" => moving_box_room(0.5, 25),

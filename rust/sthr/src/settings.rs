@@ -48,9 +48,9 @@ pub struct Settings {
     pub max_time_level: Option<u8>,
     /// Stop with an error before the solve's estimated memory exceeds this many megabytes.
     pub memory_budget_mb: Option<f64>,
-    /// Lazy clustering (seed §3.3), experimental: start from the root cluster's self-link
-    /// instead of linking every pair of faces. Off by default until it passes the power-balance
-    /// test (see docs/algorithm.md).
+    /// Lazy clustering (seed §3.3, §3.5): start from the root cluster's self-link instead of
+    /// linking every pair of faces (O(n²) initial links). On by default; off reproduces the
+    /// face-level solver (the closed-form tests use it, see docs/algorithm.md).
     pub clustering: bool,
     /// Compute links whose kernel cannot change over their interval once, at one time
     /// (DESIGN.md §5). Only turned off to measure what it saves.
@@ -74,7 +74,7 @@ impl Default for Settings {
             smoothing_angle: 30f64.to_radians(),
             max_time_level: None,
             memory_budget_mb: None,
-            clustering: false,
+            clustering: true,
             skip_constant_kernels: true,
         }
     }

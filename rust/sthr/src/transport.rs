@@ -1015,6 +1015,86 @@ impl Transport {
         }
     }
 
+    /// Irradiance factor of each receiving member at time t from node `l` without visibility:
+    /// E_i = Σ_j A_j cosθ_i cosθ_j / (π r_ij²) over the emitter's members (point-to-point between
+    /// centroids; at most 64 emitter members, evenly spread and scaled by area), or the exact
+    /// point-to-polygon factor F(x_i, n_i → P_l) for a face emitter.
+    fn member_irradiance(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        recv: &[ElemId],
+        l: u32,
+        t: f64,
+    ) -> Vec<f64> {
+        let at: Vec<(DVec3, DVec3, bool)> = recv
+            .iter()
+            .map(|&e| {
+                let (x, n) = self.centroid_at(h, e, t);
+                (x, n, self.patches[h.get(e).patch as usize].two_sided)
+            })
+            .collect();
+        if crate::cluster::is_cluster(l) {
+            let members = &cl.get(l).members;
+            let step = members.len().div_ceil(64).max(1);
+            let picked: Vec<ElemId> = members.iter().copied().step_by(step).collect();
+            let a_all: f64 = members.iter().map(|&e| h.get(e).area).sum();
+            let a_picked: f64 = picked.iter().map(|&e| h.get(e).area).sum();
+            let scale = if a_picked > 0.0 {
+                a_all / a_picked
+            } else {
+                0.0
+            };
+            let src: Vec<(DVec3, DVec3, f64, bool)> = picked
+                .iter()
+                .map(|&e| {
+                    let (y, ny) = self.centroid_at(h, e, t);
+                    (
+                        y,
+                        ny,
+                        h.get(e).area * scale,
+                        self.patches[h.get(e).patch as usize].two_sided,
+                    )
+                })
+                .collect();
+            at.iter()
+                .map(|&(x, n, two_x)| {
+                    src.iter()
+                        .map(|&(y, ny, a, two_y)| {
+                            let d = y - x;
+                            let r2 = d.length_squared().max(1e-300);
+                            let r = r2.sqrt();
+                            let mut cx = n.dot(d) / r;
+                            let mut cy = -ny.dot(d) / r;
+                            if two_x {
+                                cx = cx.abs();
+                            }
+                            if two_y {
+                                cy = cy.abs();
+                            }
+                            a * cx.max(0.0) * cy.max(0.0) / (std::f64::consts::PI * r2)
+                        })
+                        .sum()
+                })
+                .collect()
+        } else {
+            let el = h.get(l);
+            let fl = self.place(el.patch, t);
+            let (poly, cnt) = fl.polygon(&el.region);
+            let two = self.patches[el.patch as usize].two_sided;
+            at.iter()
+                .map(|&(x, n, two_x)| {
+                    let f = point_to_polygon(x, n, &poly[..cnt], fl.normal, two);
+                    if two_x {
+                        f + point_to_polygon(x, -n, &poly[..cnt], fl.normal, two)
+                    } else {
+                        f
+                    }
+                })
+                .collect()
+        }
+    }
+
     /// Transfer of a link whose receiver `k` or emitter `l` is a cluster, over the whole
     /// animation: I[i][j] = Σ_m w_m Φᵢ(t_m) Φⱼ(t_m) ḡ(t_m), with ḡ the mean geometric factor over the
     /// receiver's sample points (face quadrature points, or sampled member centroids facing the
@@ -1124,6 +1204,10 @@ impl Transport {
                     .collect()
             };
             let mut g = 0.0;
+            // The same without visibility, for the cluster receiver's mean visibility Ṽ.
+            let mut g_open = 0.0;
+            // Per emitter member: this node's weight (cluster emitters).
+            let mut node_w = vec![0.0f64; emit_w.len()];
             if is_cluster(l) {
                 // Oriented emission (delayed pull): each member j contributes
                 // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ, kept as a per-member weight so that the gather
@@ -1189,10 +1273,11 @@ impl Transport {
                         .fetch_add(order_idx.len() as u64, Ordering::Relaxed);
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (j, geo) in geos.iter().enumerate() {
-                        emit_w[j] += (w * wt * geo * v) as f32;
+                        node_w[j] += wt * geo * v;
                     }
                     bound = bound.max(total);
                     g += wt * total * v;
+                    g_open += wt * total;
                 }
             } else {
                 let el = h.get(l);
@@ -1207,6 +1292,7 @@ impl Transport {
                         self.patches[el.patch as usize].two_sided,
                     );
                     bound = bound.max(geo);
+                    g_open += wt * geo;
                     if geo > 0.0 {
                         g += wt
                             * self.point_to_element(
@@ -1221,6 +1307,31 @@ impl Transport {
                     }
                 }
             }
+            // Oriented reception (immediate push, seed §3.5): each member's own irradiance E_i
+            // (its centroid and normal against the emitter, without visibility) over the mean Ē
+            // of the members; the mean visibility Ṽ = g/g_open comes from the shadow rays above.
+            if !is_cluster(k) {
+                for (ew, nw) in emit_w.iter_mut().zip(&node_w) {
+                    *ew += (w * nw) as f32;
+                }
+            } else {
+                let e_i = self.member_irradiance(h, cl, &recv_members, l, t);
+                let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                for (c, e) in cosines.iter_mut().zip(&e_i) {
+                    if mean > 0.0 {
+                        *c += (w * e / mean) as f32;
+                    }
+                }
+                // The matrix carries Ē·Ṽ; emitter weights are rescaled to sum to it.
+                let g_new = if g_open > 0.0 { mean * g / g_open } else { 0.0 };
+                if is_cluster(l) && g > 0.0 {
+                    let sum: f64 = node_w.iter().sum();
+                    for (ew, nw) in emit_w.iter_mut().zip(&node_w) {
+                        *ew += (w * nw * g_new / sum.max(1e-300)) as f32;
+                    }
+                }
+                g = g_new;
+            }
             if constant {
                 // I = ḡ·(1/|T|)∫ Φᵢ Φⱼ = ḡ·δᵢⱼ.
                 for i in 0..self.order {
@@ -1233,16 +1344,6 @@ impl Transport {
                         m[i][j] += w * phi(i, s) * phi(j, s) * g;
                     }
                 }
-            }
-            // Oriented reception: each member's cosine towards the emitter's centre.
-            for (c, &e) in recv_members.iter().enumerate() {
-                let (x, n) = self.centroid_at(h, e, t);
-                let p = &self.patches[h.get(e).patch as usize];
-                let mut cos = n.dot((c_emit - x).normalize_or_zero());
-                if p.two_sided {
-                    cos = cos.abs();
-                }
-                cosines[c] += (w * cos.max(0.0)) as f32;
             }
         }
         ClusterTransfer {

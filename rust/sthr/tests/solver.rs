@@ -102,27 +102,36 @@ fn energy_balance_in_a_closed_scene() {
     // The hierarchical operator conserves power up to the per-link errors the oracle bounds by
     // ε (relative to the radiance scale), so the relative imbalance stays below ε and shrinks
     // with it.
-    let mut last = f64::INFINITY;
-    for threshold in [0.1, 0.03, 0.01] {
-        let sol = run(
-            &scene,
-            &Settings {
-                tolerance: 1e-7,
-                threshold,
-                ..Settings::default()
-            },
-        );
-        let (emitted, absorbed) = sol.energy(0);
-        let worst = (0..3)
-            .map(|ch| ((absorbed[ch] - emitted[ch]) / emitted[ch]).abs())
-            .fold(0.0, f64::max);
-        eprintln!("threshold {threshold}: power imbalance {worst:.2e}");
-        assert!(
-            worst < threshold,
-            "threshold {threshold}: imbalance {worst}"
-        );
-        assert!(worst < last, "imbalance must shrink with the threshold");
-        last = worst;
+    // Face-level links (clustering off) are reciprocal, so the imbalance also shrinks with ε;
+    // cluster links (point-to-point members, seed §3.5) are not, and are only bounded by ε.
+    for clustering in [false, true] {
+        let mut last = f64::INFINITY;
+        for threshold in [0.1, 0.03, 0.01] {
+            let sol = run(
+                &scene,
+                &Settings {
+                    tolerance: 1e-7,
+                    threshold,
+                    clustering,
+                    ..Settings::default()
+                },
+            );
+            let (emitted, absorbed) = sol.energy(0);
+            let worst = (0..3)
+                .map(|ch| ((absorbed[ch] - emitted[ch]) / emitted[ch]).abs())
+                .fold(0.0, f64::max);
+            eprintln!(
+                "clustering {clustering}, threshold {threshold}: power imbalance {worst:.2e}"
+            );
+            assert!(
+                worst < threshold,
+                "clustering {clustering}, threshold {threshold}: imbalance {worst}"
+            );
+            if !clustering {
+                assert!(worst < last, "imbalance must shrink with the threshold");
+            }
+            last = worst;
+        }
     }
 }
 
@@ -189,24 +198,30 @@ fn moving_receiver_closed_forms() {
         (scenes::case_a(64), 0.321751, -0.0848034),
         (scenes::case_b(64), 0.180063, -0.0170872),
     ] {
-        for order in [2, 3] {
-            let sol = run(
-                &scene,
-                &Settings {
-                    order,
-                    ..Settings::default()
-                },
-            );
+        for (order, clustering) in [(2, false), (3, false), (2, true)] {
+            let settings = Settings {
+                order,
+                clustering,
+                ..Settings::default()
+            };
+            let sol = run(&scene, &settings);
             let c = sol.root_coefficients(1, 0).expect("receiver");
-            let tol = 1e-4 * c0;
+            // Face links: the quadrature errors above. Cluster links (the 512 triangles as one
+            // emitter of point sources) are accepted while their value is below ε·scale, so that
+            // is their bound (scale = ρ·c0 here).
+            let tol = if clustering {
+                settings.threshold * rho * c0
+            } else {
+                1e-4 * c0
+            };
             assert!(
                 (c[0][0] / rho - c0).abs() < tol,
-                "order {order}: c0 {} vs {c0}",
+                "order {order}, clustering {clustering}: c0 {} vs {c0}",
                 c[0][0] / rho
             );
             assert!(
                 (c[0][1] / rho - c1).abs() < tol,
-                "order {order}: c1 {} vs {c1}",
+                "order {order}, clustering {clustering}: c1 {} vs {c1}",
                 c[0][1] / rho
             );
         }
@@ -482,4 +497,59 @@ fn clustering_keeps_closed_form_identities() {
             e[0] / (1.0 - rho)
         );
     }
+}
+
+/// Lazy clustering against the face-level solver (every pair of faces linked) on SPOTS with
+/// 8×8 quads per wall (408 faces): the accepted cluster links each carry at most ε·scale, so the
+/// frame's relative L1 difference and the total radiance stay within ε; and clustering needs
+/// fewer links. The 2 000-face version (`clustered_matches_unclustered_2k`, 44× faster measured)
+/// runs from scripts/long_tests.sh.
+#[test]
+fn clustered_matches_unclustered() {
+    compare_clustering(&scenes::spots_subdivided(4, 8));
+}
+
+/// The same on 1 968 faces (spots_2k, 8 frames): ≈ 80 s unclustered, so not in CI.
+#[test]
+#[ignore = "long: run by scripts/long_tests.sh"]
+fn clustered_matches_unclustered_2k() {
+    compare_clustering(&scenes::spots_subdivided(8, 18));
+}
+
+fn compare_clustering(scene: &sthr::Scene) {
+    let on = Settings::default();
+    let off = Settings {
+        clustering: false,
+        ..Settings::default()
+    };
+    let (a, b) = (run(scene, &off), run(scene, &on));
+    let eps = on.threshold;
+    let (mut total_a, mut total_b) = (0.0, 0.0);
+    for f in 0..scene.frames.count {
+        let (mut diff, mut norm) = (0.0, 0.0);
+        for o in 0..a.object_count() {
+            let n = a.corner_count(o) * 3;
+            let ra = &a.corner_radiance(o)[f * n..(f + 1) * n];
+            let rb = &b.corner_radiance(o)[f * n..(f + 1) * n];
+            for (x, y) in ra.iter().zip(rb) {
+                diff += (f64::from(*x) - f64::from(*y)).abs();
+                norm += f64::from(*x).abs();
+                total_a += f64::from(*x);
+                total_b += f64::from(*y);
+            }
+        }
+        assert!(
+            diff / norm < eps,
+            "frame {f}: relative L1 {} ≥ ε {eps}",
+            diff / norm
+        );
+    }
+    let ratio = total_b / total_a;
+    eprintln!(
+        "clustered/unclustered radiance {ratio:.4}, links {} vs {}",
+        b.stats().links,
+        a.stats().links
+    );
+    assert!((ratio - 1.0).abs() < eps, "total radiance ratio {ratio}");
+    assert!(b.stats().links < a.stats().links);
 }
