@@ -121,6 +121,8 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
                 ("moving_box_room", Some(n)) => scenes::moving_box_room(0.5, n),
                 ("case_a", Some(n)) => scenes::case_a(n),
                 ("case_b", Some(n)) => scenes::case_b(n),
+                ("shelf", Some(n)) => scenes::shelf_with(scenes::SHELF_DETAIL, n),
+                ("robots", Some(n)) => scenes::robots_with(scenes::ROBOTS_DETAIL, n),
                 (n, _) => scenes::by_name(n).with_context(|| {
                     format!(
                         "unknown scene '{n}'; built-in scenes: {}",

@@ -3,8 +3,14 @@
 use crate::scene::{translation, Light, LightKind, Matrix4, Mesh, Scene, IDENTITY};
 use std::f64::consts::PI;
 
+mod robots;
+mod shapes;
+mod shelf;
+pub use robots::{robots, robots_with, ROBOTS_DETAIL, ROBOTS_FRAMES};
+pub use shelf::{shelf, shelf_with, SHELF_DETAIL, SHELF_FRAMES};
+
 /// Names accepted by [`by_name`].
-pub const NAMES: [&str; 8] = [
+pub const NAMES: [&str; 10] = [
     "cornell",
     "spots",
     "spots_fine",
@@ -13,6 +19,8 @@ pub const NAMES: [&str; 8] = [
     "moving_box_room",
     "case_a",
     "case_b",
+    "shelf",
+    "robots",
 ];
 
 /// A built-in scene by name (with its default frame count).
@@ -27,6 +35,8 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "moving_box_room" => moving_box_room(0.5, 25),
         "case_a" => case_a(64),
         "case_b" => case_b(64),
+        "shelf" => shelf(),
+        "robots" => robots(),
         _ => return None,
     })
 }
