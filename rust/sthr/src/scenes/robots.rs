@@ -251,8 +251,9 @@ pub const ROBOT_COUNT: usize = 4;
 /// `frames` only changes how long the robots keep walking (periodically) and the lights turn.
 ///
 /// Surfaces are cut into near-square quads (aspect ≤ 4; spheres are subdivided cubes) whose edge
-/// shrinks like 1/√detail, so the polygon count roughly doubles with `detail` (see the test
-/// `robots_counts`): detail 2 / 4 / 8 ≈ 15 k / 30 k / 60 k polygons.
+/// shrinks like 1/√detail, so the polygon count roughly doubles with `detail` (the test
+/// `robots_counts` prints them): detail 1 / 2 / 4 / 8 → 7 990 / 15 428 / 29 528 / 58 884 polygons,
+/// about two thirds of them in the robots.
 #[must_use]
 pub fn robots_with(detail: usize, frames: usize) -> Scene {
     let frames = frames.max(1);

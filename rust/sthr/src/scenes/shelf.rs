@@ -14,6 +14,9 @@ pub const SHELF_FPS: f64 = 25.0;
 /// Time (s) at which the falling bookshelf reaches the floor: frame 60 at 25 fps.
 pub const SHELF_FALL_TIME: f64 = 2.4;
 
+/// Emitted radiance of the area lights (W·sr⁻¹·m⁻²): the floor under a light gets about the
+/// radiance SPOTS' floor gets under a spot.
+const LIGHT_RADIANCE: f64 = 40.0;
 /// Room size (x, y, z) in metres.
 const ROOM: [f64; 3] = [6.0, 5.0, 2.8];
 /// Bookshelf: x range, depth, height, panel thickness, gap to the back wall (y = ROOM[1]).
@@ -373,7 +376,7 @@ pub fn shelf_with(detail: usize, frames: usize) -> Scene {
             [0.0; 3],
         );
         s.objects
-            .push(b.into_object(format!("light_{i}"), [12.0; 3], vec![IDENTITY]));
+            .push(b.into_object(format!("light_{i}"), [LIGHT_RADIANCE; 3], vec![IDENTITY]));
     }
 
     // Static furniture.
@@ -545,7 +548,7 @@ mod tests {
 
     #[test]
     fn the_bookshelf_falls_onto_the_floor_and_rests_there() {
-        let s = shelf_with(2, 130);
+        let s = shelf_with(SHELF_DETAIL, 130);
         let o = object(&s, "bookshelf");
         let fall = (SHELF_FALL_TIME * SHELF_FPS).round() as usize;
         assert_eq!(fall, 60);
