@@ -1,7 +1,7 @@
 //! SHELF: a furnished living room (about 7 000 polygons at the default detail) lit by four
 //! ceiling area lights, in which a bookshelf full of books tips over and falls onto the floor.
 
-use super::shapes::{about, mul, rot_x, MeshBuilder, Sides};
+use super::shapes::{about, mul, rot_x, rot_z, MeshBuilder, Sides};
 use crate::scene::{translation, Matrix4, Scene, IDENTITY};
 use std::f64::consts::PI;
 
@@ -190,7 +190,7 @@ fn chair(b: &mut MeshBuilder, x: f64, y: f64, facing: f64, e: f64, rho: [f64; 3]
     let s = 0.44;
     let m = mul(
         &translation(x, y, 0.0),
-        &super::shapes::rot_z(if facing > 0.0 { 0.0 } else { PI }),
+        &rot_z(if facing > 0.0 { 0.0 } else { PI }),
     );
     // Seat, local coordinates centred on (0, 0).
     b.cuboid(
