@@ -22,6 +22,9 @@ cargo clippy --release -p sthr-python -- -D warnings
 say "cargo test (solver and CLI)"
 cargo test --release -p sthr -p sthr-cli
 
+say "fuzz the scene parser briefly (the long run: scripts/long_tests.sh)"
+bash scripts/fuzz.sh 20
+
 say "pytest (module, Blender add-on)"
 set +e
 .venv/bin/python -m pytest -q tests/python tests/blender

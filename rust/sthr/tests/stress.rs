@@ -374,22 +374,43 @@ proptest! {
             prop_assert!(((ab[0] - e[0]) / e[0]).abs() < settings.threshold, "{:?} vs {:?}", ab, e);
         }
     }
+}
 
-    /// The scene parser never panics, whatever it is given.
+/// Cases per fuzz property: `STHR_FUZZ_CASES` (scripts/fuzz.sh raises it for long runs), 256 in CI.
+fn fuzz_cases() -> u32 {
+    std::env::var("STHR_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(256)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(fuzz_cases()))]
+
+    /// Fuzz target for the scene-file parser: it never panics, whatever text it is given.
     #[test]
-    fn parser_never_panics(text in "\\PC{0,200}") {
+    fn fuzz_parser_arbitrary_text(text in "\\PC{0,200}") {
         let _ = Scene::from_json(&text);
     }
 
-    /// Mutations of a valid scene file parse or fail cleanly, and validate without panicking.
+    /// Fuzz target: byte mutations of a valid scene file parse or fail cleanly, and validate
+    /// (and, when valid, build the solver's structures) without panicking.
     #[test]
-    fn mutated_scene_files(pos in 0usize..2000, byte in 32u8..127) {
+    fn fuzz_parser_mutated_files(pos in 0usize..4000, byte in 32u8..127, cut in 0usize..40, dup in 0usize..40) {
         let mut text = scenes::cornell(2).to_json().into_bytes();
         let p = pos % text.len();
         text[p] = byte;
+        // Delete a short range after p, then duplicate one before it.
+        let end = (p + 1 + cut).min(text.len());
+        text.drain(p + 1..end);
+        let start = p.saturating_sub(dup);
+        let piece: Vec<u8> = text[start..p].to_vec();
+        text.splice(p..p, piece);
         if let Ok(t) = String::from_utf8(text) {
             if let Ok(scene) = Scene::from_json(&t) {
-                let _ = scene.validate();
+                if scene.validate().is_ok() {
+                    let _ = sthr::solve(&scene, &Settings { threshold: 0.5, max_iterations: 2, ..Settings::default() }, &Progress::new());
+                }
             }
         }
     }
