@@ -367,12 +367,14 @@ fn bench_scene(
             file: Some(PathBuf::from(name)),
             scene: None,
             frames: None,
+            detail: None,
         }
     } else {
         SceneArg {
             file: None,
             scene: Some(name.to_string()),
             frames: args.frames,
+            detail: None,
         }
     };
     let (scene, label) = load(&arg)?;

@@ -60,6 +60,10 @@ struct SceneArg {
     /// Override the number of frames of a built-in scene.
     #[arg(long)]
     frames: Option<usize>,
+    /// Detail of a built-in scene that has one: quads per side of each SPOTS wall (spots), or
+    /// the SHELF/ROBOTS detail level (each doubling ≈ doubles the polygons).
+    #[arg(long)]
+    detail: Option<usize>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -116,6 +120,17 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
     match (&arg.file, &arg.scene) {
         (Some(f), None) => Ok((Scene::read(f)?, f.display().to_string())),
         (None, Some(name)) => {
+            let frames_or = |d: usize| arg.frames.unwrap_or(d);
+            if let Some(d) = arg.detail {
+                let mut s = match name.as_str() {
+                    "spots" => scenes::spots_subdivided(frames_or(600), d),
+                    "shelf" => scenes::shelf_with(d, frames_or(scenes::SHELF_FRAMES)),
+                    "robots" => scenes::robots_with(d, frames_or(scenes::ROBOTS_FRAMES)),
+                    n => bail!("scene '{n}' has no --detail (spots, shelf and robots do)"),
+                };
+                s.version = sthr::scene::SCENE_FORMAT_VERSION;
+                return Ok((s, format!("built-in '{name}' at detail {d}")));
+            }
             let mut s = match (name.as_str(), arg.frames) {
                 ("cornell", Some(n)) => scenes::cornell(n),
                 ("spots", Some(n)) => scenes::spots(n),
@@ -183,6 +198,7 @@ fn main() -> Result<()> {
                 file: None,
                 scene: Some(scene),
                 frames,
+                detail: None,
             })?;
             std::fs::write(&file, s.to_json())
                 .with_context(|| format!("writing {}", file.display()))?;
