@@ -485,8 +485,11 @@ impl Transport {
     /// Receiver quadrature points of a region. A quad region is cut into cells (up to 8 per
     /// side) so that cells are near-square and no larger than twice their distance `dist` to the
     /// emitter: the integrand F(x) varies on the scale of that distance, and the tensor Gauss rule
-    /// in each cell keeps its accuracy whatever the element's aspect ratio or closeness.
-    /// Weights sum to 1.
+    /// in each cell keeps its accuracy whatever the element's aspect ratio or closeness. Closer
+    /// than 1/16 of the side, the cells are graded geometrically towards both edges (widths
+    /// dist, 2·dist, 4·dist, …): near-coincident parallel faces change F from ≈ 1 to ≈ ½ within
+    /// a band of width ≈ dist along the edges (notes/theory.md §7.1), which uniform cells
+    /// overweight (the form factor came out above its closed form). Weights sum to 1.
     pub fn receiver_points(
         &self,
         face: &PlacedFace,
@@ -500,25 +503,40 @@ impl Transport {
         let (poly, _) = face.polygon(region);
         let lu = 0.5 * ((poly[1] - poly[0]).length() + (poly[2] - poly[3]).length());
         let lv = 0.5 * ((poly[3] - poly[0]).length() + (poly[2] - poly[1]).length());
-        let cells = |a: f64, b: f64| {
+        // Breakpoints in [0, 1] along a side of length a (the other side b).
+        let breaks = |a: f64, b: f64| -> Vec<f64> {
+            let h = if a > 0.0 { dist / a } else { 1.0 };
+            if h < 1.0 / 16.0 {
+                let mut half = vec![0.0];
+                let mut x = h.max(1e-9);
+                while x < 0.5 {
+                    half.push(x);
+                    x *= 2.0;
+                }
+                let mut out = half.clone();
+                out.push(0.5);
+                out.extend(half.iter().rev().map(|v| 1.0 - v));
+                return out;
+            }
             let by_aspect = if b > 0.0 { (a / b).round() } else { 1.0 };
             let by_distance = if dist > 0.0 {
                 (a / (2.0 * dist)).ceil()
             } else {
                 1.0
             };
-            by_aspect.max(by_distance).clamp(1.0, 8.0) as usize
+            let n = by_aspect.max(by_distance).clamp(1.0, 8.0) as usize;
+            (0..=n).map(|i| i as f64 / n as f64).collect()
         };
-        let (nu, nv) = (cells(lu, lv), cells(lv, lu));
-        let mut out = Vec::with_capacity(nu * nv * rule.points.len());
-        let w_cell = 1.0 / (nu * nv) as f64;
-        for i in 0..nu {
-            for j in 0..nv {
+        let (bu, bv) = (breaks(lu, lv), breaks(lv, lu));
+        let mut out = Vec::with_capacity((bu.len() - 1) * (bv.len() - 1) * rule.points.len());
+        for iu in bu.windows(2) {
+            for iv in bv.windows(2) {
+                let w_cell = (iu[1] - iu[0]) * (iv[1] - iv[0]);
                 let cell = Region::Quad {
-                    u0: u0 + (u1 - u0) * i as f64 / nu as f64,
-                    u1: u0 + (u1 - u0) * (i + 1) as f64 / nu as f64,
-                    v0: v0 + (v1 - v0) * j as f64 / nv as f64,
-                    v1: v0 + (v1 - v0) * (j + 1) as f64 / nv as f64,
+                    u0: u0 + (u1 - u0) * iu[0],
+                    u1: u0 + (u1 - u0) * iu[1],
+                    v0: v0 + (v1 - v0) * iv[0],
+                    v1: v0 + (v1 - v0) * iv[1],
                 };
                 out.extend(
                     face.sample_points(&cell, rule)

@@ -475,7 +475,8 @@ fn parallel_closed_form(a: f64, b: f64, c: f64) -> f64 {
 }
 
 /// Near-singular geometry (theory §7.1): no form factor above its closed form (beyond the
-/// quadrature's error) and none above 1, at gaps down to 1e-4 of the size; coincident and
+/// quadrature's error) and none above 1, at gaps down to 1e-4 of the size (receiver cells graded
+/// towards the edges, `Transport::receiver_points`); coincident and
 /// interpenetrating faces give finite values in [0, 1].
 #[test]
 fn near_singular_form_factors() {
@@ -485,11 +486,12 @@ fn near_singular_form_factors() {
         let f = ff(&pair(up(0.0), down(gap)));
         let exact = parallel_closed_form(1.0, 1.0, gap);
         eprintln!("parallel unit squares at gap {gap}: F = {f:.6}, closed form {exact:.6}");
-        // The point form factor F(x) differs from 1 only in a band of width ~gap along the
-        // edges, where it lies in [¼, 1]; a rule whose points miss that band errs by at most the
-        // band's share of the area times ¾ (4·gap·¾ = 3·gap), plus the rule's own 1e-3.
+        // The receiver rule grades its cells towards the edges down to the gap, so each cell
+        // sees F(x) vary on its own scale: the default rule's 1e-3 relative accuracy holds at
+        // every gap, and F stays below its closed form (up to 1e-5, a 3-point Gauss rule's error
+        // on such a cell) and below 1.
         assert!(
-            f <= 1.0 && (f - exact).abs() <= 3.0 * gap + 1e-3,
+            f <= 1.0 && f <= exact + 1e-5 && (f - exact).abs() <= 1e-3 * exact,
             "gap {gap}: {f} vs {exact}"
         );
     }
