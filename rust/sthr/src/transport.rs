@@ -489,12 +489,15 @@ impl Transport {
     /// than 1/16 of the side, the cells are graded geometrically towards both edges (widths
     /// dist, 2·dist, 4·dist, …): near-coincident parallel faces change F from ≈ 1 to ≈ ½ within
     /// a band of width ≈ dist along the edges (notes/theory.md §7.1), which uniform cells
-    /// overweight (the form factor came out above its closed form). Weights sum to 1.
+    /// overweight (the form factor came out above its closed form). Only `facing_parallel`
+    /// pairs (opposed normals) have that band; for others a small plane distance only means the
+    /// receiver straddles the emitter's plane. Weights sum to 1.
     pub fn receiver_points(
         &self,
         face: &PlacedFace,
         region: &Region,
         dist: f64,
+        facing_parallel: bool,
     ) -> Vec<(DVec3, f64)> {
         let rule = self.rule(region);
         let Region::Quad { u0, u1, v0, v1 } = *region else {
@@ -506,9 +509,10 @@ impl Transport {
         // Breakpoints in [0, 1] along a side of length a (the other side b).
         let breaks = |a: f64, b: f64| -> Vec<f64> {
             let h = if a > 0.0 { dist / a } else { 1.0 };
-            if h < 1.0 / 16.0 {
+            if facing_parallel && dist > 0.0 && h < 1.0 / 16.0 {
                 let mut half = vec![0.0];
-                let mut x = h.max(1e-9);
+                // Down to 1e-6 of the side: below, the band's share of the area is negligible.
+                let mut x = h.max(1e-6);
                 while x < 0.5 {
                     half.push(x);
                     x *= 2.0;
@@ -755,7 +759,8 @@ impl Transport {
         let vis = self.visibility.at(t);
         let mut g = 0.0;
         let dist = region_distance(&fk, &ek.region, &fl, &el.region);
-        for (x, w) in self.receiver_points(&fk, &ek.region, dist) {
+        let parallel = fk.normal.dot(fl.normal) < -0.999;
+        for (x, w) in self.receiver_points(&fk, &ek.region, dist, parallel) {
             g += w * self.point_to_element(
                 x,
                 fk.normal,
@@ -899,7 +904,7 @@ impl Transport {
             let f = self.place(ek.patch, t);
             let vis = self.visibility.at(t);
             let mut acc = [0.0; 3];
-            for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY) {
+            for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY, false) {
                 let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
                 for c in 0..3 {
                     acc[c] += w * v[c];
@@ -1216,7 +1221,7 @@ impl Transport {
             } else {
                 let ek = h.get(k);
                 let f = self.place(ek.patch, t);
-                self.receiver_points(&f, &ek.region, f64::INFINITY)
+                self.receiver_points(&f, &ek.region, f64::INFINITY, false)
                     .into_iter()
                     .map(|(x, wt)| (x, f.normal, ek.patch, wt))
                     .collect()
