@@ -32,6 +32,7 @@ class _SettingsDict(TypedDict):
     memory_budget_mb: float | None
     clustering: bool
     skip_constant_kernels: bool
+    shaft_culling: bool
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -154,6 +155,7 @@ class Settings:
     memory_budget_mb: float | None
     clustering: bool
     skip_constant_kernels: bool
+    shaft_culling: bool
 
     def __init__(
         self,
@@ -174,6 +176,7 @@ class Settings:
         memory_budget_mb: float | None = ...,
         clustering: bool = ...,
         skip_constant_kernels: bool = ...,
+        shaft_culling: bool = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

@@ -107,6 +107,9 @@ struct SolveArgs {
     /// Turn off the time-constant-kernel skip (to measure what it saves).
     #[arg(long)]
     no_skip_constant: bool,
+    /// Turn off shaft culling of shadow rays (to measure what it saves).
+    #[arg(long)]
+    no_shaft_culling: bool,
 }
 
 fn load(arg: &SceneArg) -> Result<(Scene, String)> {
@@ -201,6 +204,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     settings.memory_budget_mb = args.memory_budget_mb;
     settings.clustering = args.clustering;
     settings.skip_constant_kernels = !args.no_skip_constant;
+    settings.shaft_culling = !args.no_shaft_culling;
 
     let progress = Arc::new(Progress::new());
     {

@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 16] = [
+pub(crate) const FIELDS: [&str; 17] = [
     "method",
     "order",
     "threshold",
@@ -25,6 +25,7 @@ pub(crate) const FIELDS: [&str; 16] = [
     "memory_budget_mb",
     "clustering",
     "skip_constant_kernels",
+    "shaft_culling",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -131,6 +132,11 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
             s.skip_constant_kernels = value.extract::<bool>().map_err(|_| {
                 PyTypeError::new_err("setting 'skip_constant_kernels' must be a bool")
             })?
+        }
+        "shaft_culling" => {
+            s.shaft_culling = value
+                .extract::<bool>()
+                .map_err(|_| PyTypeError::new_err("setting 'shaft_culling' must be a bool"))?
         }
         "clustering" => {
             s.clustering = value
@@ -390,6 +396,17 @@ impl PySettings {
     #[setter]
     fn set_skip_constant_kernels(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "skip_constant_kernels", v)
+    }
+
+    /// Skip shadow rays that no geometry can block (shaft culling; default on, identical
+    /// results; off only to measure what it saves).
+    #[getter]
+    fn shaft_culling(&self) -> bool {
+        self.inner.shaft_culling
+    }
+    #[setter]
+    fn set_shaft_culling(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "shaft_culling", v)
     }
 
     /// Experimental lazy clustering (default off).

@@ -55,6 +55,9 @@ pub struct Settings {
     /// Compute links whose kernel cannot change over their interval once, at one time
     /// (DESIGN.md §5). Only turned off to measure what it saves.
     pub skip_constant_kernels: bool,
+    /// Skip shadow rays that no geometry can block, found by shaft culling (DESIGN.md §5); the
+    /// results are identical either way. Only turned off to measure what it saves.
+    pub shaft_culling: bool,
 }
 
 impl Default for Settings {
@@ -76,6 +79,7 @@ impl Default for Settings {
             memory_budget_mb: None,
             clustering: false,
             skip_constant_kernels: true,
+            shaft_culling: true,
         }
     }
 }

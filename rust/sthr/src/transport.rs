@@ -15,7 +15,7 @@ use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
 use crate::motion::RigidMotion;
 use crate::quadrature::{gauss_legendre, square_rule, triangle_rule, Rule1, Rule2};
 use crate::scene::{LightKind, Scene};
-use crate::visibility::{SceneVisibility, Visibility, VisibilityAt};
+use crate::visibility::{SceneVisibility, Shaft, Visibility, VisibilityAt};
 use glam::DVec3;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -267,6 +267,10 @@ pub struct ObjectInfo {
 pub struct Transport {
     /// Detect time-constant kernels (DESIGN.md §5); off only to measure what it saves.
     pub skip_constant: bool,
+    /// Shaft culling of shadow rays (DESIGN.md §5): a link whose shaft no other geometry can
+    /// meet casts no rays, and the others test only the objects that may; off only to measure
+    /// what it saves (the results are identical either way).
+    pub shaft_culling: bool,
     /// Input faces.
     pub patches: Vec<Patch>,
     /// Distinct rigid motions (index 0 may be static).
@@ -295,6 +299,12 @@ pub struct Transport {
     pub rays: AtomicU64,
     /// Interaction matrices computed.
     pub interactions: AtomicU64,
+}
+
+/// The objects that may block a link's shadow rays and the link's shaft (DESIGN.md §5).
+struct Occluders {
+    shaft: Shaft,
+    objects: Vec<u32>,
 }
 
 /// A computed element-to-element link.
@@ -446,6 +456,7 @@ impl Transport {
         ];
         Transport {
             skip_constant: true,
+            shaft_culling: true,
             lights: scene.lights.iter().map(LightTrack::new).collect(),
             patches,
             motions,
@@ -607,6 +618,19 @@ impl Transport {
 
     /// Swept world box of an element over an interval.
     pub fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
+        self.element_box_over(h, e, self.clock.bounds(iv))
+    }
+
+    /// The times a link over `iv` is evaluated at: [α, β], or the frozen time twice.
+    fn span(&self, iv: Interval) -> (f64, f64) {
+        match self.clock.fixed {
+            Some(t) => (t, t),
+            None => self.clock.bounds(iv),
+        }
+    }
+
+    /// Swept world box of an element over the times [a, b].
+    fn element_box_over(&self, h: &Hierarchy, e: ElemId, (a, b): (f64, f64)) -> (DVec3, DVec3) {
         let el = h.get(e);
         let p = &self.patches[el.patch as usize];
         let local = p.place(&glam::DAffine3::IDENTITY);
@@ -617,8 +641,51 @@ impl Transport {
             lo = lo.min(*v);
             hi = hi.max(*v);
         }
-        let (a, b) = self.clock.bounds(iv);
         self.motions[p.motion as usize].bounds_over(lo, hi, a, b)
+    }
+
+    /// The precomputed swept world box of moving object `oi` over `iv` (None when static).
+    fn swept_box(&self, oi: usize, iv: Interval) -> Option<(DVec3, DVec3)> {
+        let levels = self.swept[oi].as_ref()?;
+        let lvl = (iv.level as usize).min(levels.len() - 1);
+        let idx = (iv.index >> (iv.level as usize - lvl)) as usize;
+        Some(levels[lvl][idx])
+    }
+
+    /// Objects that may block a shadow ray inside `shaft` during `iv` (the faces `ends`
+    /// excepted): see [`SceneVisibility::shaft_candidates`].
+    fn candidates(&self, shaft: Shaft, iv: Interval, ends: [(u32, u32); 2]) -> Occluders {
+        let objects = self
+            .visibility
+            .shaft_candidates(&shaft, self.span(iv), ends, |oi| self.swept_box(oi, iv));
+        Occluders { shaft, objects }
+    }
+
+    /// Whether every object in `objects` moves with `motion` (None: is static), so that it
+    /// keeps its place relative to a link's ends that move that way.
+    fn all_move_with(&self, objects: &[u32], motion: Option<u32>) -> bool {
+        objects.iter().all(|&o| {
+            let m = self.objects[o as usize].motion;
+            match motion {
+                None => self.motions[m as usize].is_static(),
+                Some(mm) => m == mm,
+            }
+        })
+    }
+
+    /// A visibility snapshot at t for a link whose rays may meet only `occluders` (None: all
+    /// objects), less the moving ones that are outside the shaft at t; None when nothing can
+    /// block (every ray is visible and none is cast).
+    fn snapshot(
+        &self,
+        t: f64,
+        occluders: Option<&Occluders>,
+    ) -> Option<Box<dyn VisibilityAt + '_>> {
+        match occluders {
+            None => Some(self.visibility.at(t)),
+            Some(o) if o.objects.is_empty() => None,
+            Some(o) => self.visibility.at_objects(t, &o.objects, &o.shaft),
+        }
     }
 
     /// Whether some object moving differently from `motion` may enter `bbox` during `iv`.
@@ -644,24 +711,42 @@ impl Transport {
     }
 
     /// DESIGN.md §5: a link whose two ends move together (or are both static) and whose shaft
-    /// no other motion can enter during the interval has a time-constant kernel.
-    fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, iv: Interval) -> bool {
+    /// no other motion can enter during the interval has a time-constant kernel. `candidates` are
+    /// the objects that may meet the shaft of the two ends' swept boxes over the interval
+    /// ([`Self::candidates`]: static ones tested through their BVH, moving ones by their swept
+    /// box); the kernel is constant when every candidate moves with the ends. Static objects
+    /// count as another motion for two ends that move together.
+    fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, candidates: &[u32]) -> bool {
         if self.clock.fixed.is_some() {
             return true;
         }
         if !self.skip_constant {
             return false;
         }
+        match self.common_motion(h, k, l) {
+            Some(m) => self.all_move_with(candidates, m),
+            None => false,
+        }
+    }
+
+    /// The motion both ends of a link share: Some(None) when both are static, Some(Some(m))
+    /// when both move with motion m, None when they move apart.
+    fn common_motion(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> Option<Option<u32>> {
         let (mk, ml) = (
             self.patches[h.get(k).patch as usize].motion,
             self.patches[h.get(l).patch as usize].motion,
         );
-        if mk != ml {
-            return false;
+        let (sk, sl) = (
+            self.motions[mk as usize].is_static(),
+            self.motions[ml as usize].is_static(),
+        );
+        if sk && sl {
+            Some(None)
+        } else if mk == ml {
+            Some(Some(mk))
+        } else {
+            None
         }
-        let (a, b) = (self.element_box(h, k, iv), self.element_box(h, l, iv));
-        let bbox = (a.0.min(b.0), a.1.max(b.1));
-        !self.moving_occluder_meets(bbox, Some(mk), iv)
     }
 
     /// Whether the two elements can never exchange light: they move together and one lies
@@ -699,6 +784,23 @@ impl Transport {
         emit_patch: u32,
         vis: &dyn VisibilityAt,
     ) -> f64 {
+        self.point_to_element_with(x, n, recv_patch, emitter, region, emit_patch, Some(vis))
+    }
+
+    /// [`Self::point_to_element`] with `vis` None for a link whose shaft nothing can enter:
+    /// every ray would be visible, so none is cast and the visible weights are summed in the same
+    /// order (the value is bit-identical).
+    #[allow(clippy::too_many_arguments)]
+    fn point_to_element_with(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv_patch: u32,
+        emitter: &PlacedFace,
+        region: &Region,
+        emit_patch: u32,
+        vis: Option<&dyn VisibilityAt>,
+    ) -> f64 {
         let (poly, count) = emitter.polygon(region);
         let (rp, ep) = (
             &self.patches[recv_patch as usize],
@@ -720,32 +822,42 @@ impl Transport {
         let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
         let mut seen = 0.0;
         for (y, w) in emitter.sample_points(region, rule) {
-            if vis.visible(x, y, ignore) {
+            if vis.is_none_or(|v| v.visible(x, y, ignore)) {
                 seen += w;
             }
         }
-        self.rays
-            .fetch_add(rule.points.len() as u64, Ordering::Relaxed);
+        if vis.is_some() {
+            self.rays
+                .fetch_add(rule.points.len() as u64, Ordering::Relaxed);
+        }
         f * seen
     }
 
     /// Mean over the receiver region of the point-to-element form factor at time t:
     /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp.
-    fn mean_form_factor(&self, h: &Hierarchy, k: ElemId, l: ElemId, t: f64) -> f64 {
+    /// Rays are tested against `occluders` only (None: all objects).
+    fn mean_form_factor(
+        &self,
+        h: &Hierarchy,
+        k: ElemId,
+        l: ElemId,
+        t: f64,
+        occluders: Option<&Occluders>,
+    ) -> f64 {
         let (ek, el) = (h.get(k), h.get(l));
         let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-        let vis = self.visibility.at(t);
+        let vis = self.snapshot(t, occluders);
         let mut g = 0.0;
         let dist = region_distance(&fk, &ek.region, &fl, &el.region);
         for (x, w) in self.receiver_points(&fk, &ek.region, dist) {
-            g += w * self.point_to_element(
+            g += w * self.point_to_element_with(
                 x,
                 fk.normal,
                 ek.patch,
                 &fl,
                 &el.region,
                 el.patch,
-                vis.as_ref(),
+                vis.as_deref(),
             );
         }
         g
@@ -754,6 +866,12 @@ impl Transport {
     /// The interaction matrix of seed eq. 6 and the oracle's control values for receiver k and
     /// emitter l. Time integration runs over T_k ∩ T_l with the settings' Gauss rule, so
     /// reciprocity A_k|T_k| I_kl = A_l|T_l| I_lkᵀ holds for any nested pair.
+    ///
+    /// DESIGN.md §5: the shaft of the two ends' swept boxes over T_k ∩ T_l decides both skips —
+    /// the kernel is time-constant when nothing moving differently from the ends may enter it
+    /// ([`Self::kernel_constant`]), and with shaft culling the shadow rays are tested against the
+    /// objects that may enter it only (none cast when there are none). Culling never changes a
+    /// ray's verdict, so the matrix and control values are bit-identical with it off.
     #[must_use]
     pub fn element_transfer(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> ElementTransfer {
         self.interactions.fetch_add(1, Ordering::Relaxed);
@@ -770,15 +888,44 @@ impl Transport {
         } else {
             0.5f64.powi(i32::from(dom.level) - i32::from(ek.interval.level))
         };
-        let constant = self.kernel_constant(h, k, l, dom);
+        let (rp, ep) = (
+            &self.patches[ek.patch as usize],
+            &self.patches[el.patch as usize],
+        );
+        let ends = [(rp.object, rp.face), (ep.object, ep.face)];
+        let wants_constant = self.skip_constant
+            && self.clock.fixed.is_none()
+            && self.common_motion(h, k, l).is_some();
+        let link_candidates = |iv: Interval| {
+            let span = self.span(iv);
+            let (bk, bl) = (
+                self.element_box_over(h, k, span),
+                self.element_box_over(h, l, span),
+            );
+            let mut shaft = Shaft::new(bk, bl);
+            self.cut_by_end_plane(&mut shaft, h, k, bl, span);
+            self.cut_by_end_plane(&mut shaft, h, l, bk, span);
+            self.candidates(shaft, iv, ends)
+        };
+        let candidates = (self.shaft_culling || wants_constant).then(|| link_candidates(dom));
+        let constant = self.clock.fixed.is_some()
+            || (wants_constant
+                && candidates
+                    .as_ref()
+                    .is_some_and(|c| self.kernel_constant(h, k, l, &c.objects)));
+        let occluders = if self.shaft_culling {
+            candidates.as_ref()
+        } else {
+            None
+        };
         let g_const = if constant {
-            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom)))
+            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom), occluders))
         } else {
             None
         };
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
         for (t, w) in self.clock.nodes(dom, &self.time_rule, 4.0, 8) {
-            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t));
+            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t, occluders));
             if g == 0.0 {
                 continue;
             }
@@ -797,19 +944,28 @@ impl Transport {
         };
         let pts = self.control_points(&ek.region);
         let mut control = vec![0f32; pts.len() * times.len()];
+        // The control times span T_k, which may be longer than T_k ∩ T_l: then they need the
+        // shaft over T_k.
+        let wide;
+        let control_occluders = if dom == ek.interval || !self.shaft_culling {
+            occluders
+        } else {
+            wide = link_candidates(ek.interval);
+            Some(&wide)
+        };
         for (m_i, &t) in times.iter().enumerate() {
             let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-            let vis = self.visibility.at(t);
+            let vis = self.snapshot(t, control_occluders);
             for (c, ab) in pts.iter().enumerate() {
                 let x = fk.point(ek.region.to_face(ab[0], ab[1]));
-                control[c * times.len() + m_i] = self.point_to_element(
+                control[c * times.len() + m_i] = self.point_to_element_with(
                     x,
                     fk.normal,
                     ek.patch,
                     &fl,
                     &el.region,
                     el.patch,
-                    vis.as_ref(),
+                    vis.as_deref(),
                 ) as f32;
             }
         }
@@ -829,7 +985,7 @@ impl Transport {
         t: f64,
         recv: (u32, u32),
         two_sided: bool,
-        vis: &dyn VisibilityAt,
+        vis: Option<&dyn VisibilityAt>,
     ) -> [f64; 3] {
         let light = &self.lights[li];
         let found = light
@@ -844,12 +1000,79 @@ impl Transport {
         let Some((v, target)) = found else {
             return [0.0; 3];
         };
+        // None: the shaft to the light meets nothing, so the ray would be visible.
+        let Some(vis) = vis else {
+            return v;
+        };
         self.rays.fetch_add(1, Ordering::Relaxed);
         if vis.visible(x, target, [recv, recv]) {
             v
         } else {
             [0.0; 3]
         }
+    }
+
+    /// The shaft containing every shadow ray from receiver `k` to light `li` during `iv`: from
+    /// the receiver's swept box to the box of the light's positions over the interval (a point
+    /// for a still point or spot light), or for a sun of fixed direction d to the receiver's box
+    /// moved by −d·far (where its rays end). None for a sun whose direction changes.
+    fn light_shaft(&self, h: &Hierarchy, k: ElemId, li: usize, iv: Interval) -> Option<Shaft> {
+        let light = &self.lights[li];
+        let span = self.span(iv);
+        let recv = self.element_box_over(h, k, span);
+        let target = match light.kind {
+            LightKind::Sun => {
+                let d = light.direction.first()?;
+                if light.direction.iter().any(|x| x != d) {
+                    return None;
+                }
+                (recv.0 - *d * self.far, recv.1 - *d * self.far)
+            }
+            LightKind::Point | LightKind::Spot { .. } => {
+                // Between frames the position is interpolated linearly: the frames bracketing
+                // the span bound it.
+                let v = &light.position;
+                let n = v.len();
+                let (i0, i1) = if n <= 1 {
+                    (0, 0)
+                } else {
+                    let frame =
+                        |t: f64| ((t * self.clock.fps).max(0.0).floor() as usize).min(n - 2);
+                    (frame(span.0), frame(span.1) + 1)
+                };
+                let first = *v.get(i0)?;
+                v[i0..=i1.min(n - 1)]
+                    .iter()
+                    .fold((first, first), |(a, b), p| (a.min(*p), b.max(*p)))
+            }
+        };
+        let mut shaft = Shaft::new(recv, target);
+        self.cut_by_end_plane(&mut shaft, h, k, target, span);
+        Some(shaft)
+    }
+
+    /// [`Shaft::cut_by_end_plane`] for element `e` as one end of a link whose other end stays in
+    /// `other` over `span`, when e does not move during the span.
+    fn cut_by_end_plane(
+        &self,
+        shaft: &mut Shaft,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+    ) {
+        let el = h.get(e);
+        let motion = &self.motions[self.patches[el.patch as usize].motion as usize];
+        if !(motion.is_static() || span.0 == span.1) {
+            return;
+        }
+        let f = self.place(el.patch, span.0);
+        let (poly, n) = f.polygon(&el.region);
+        let flatness = poly[..n]
+            .iter()
+            .map(|p| f.normal.dot(*p - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(f.normal, poly[0], flatness, other, self.visibility.trim);
     }
 
     /// Light-to-element transfer: v_c^i = (1/(|P_k||T_k|)) ∫_{T_k} Φᵢ ∫_{P_k} E_c(p, t)/π · V dp dt,
@@ -861,28 +1084,36 @@ impl Transport {
         let p = &self.patches[ek.patch as usize];
         let recv = (p.object, p.face);
         let static_recv = self.motions[p.motion as usize].is_static();
+        // DESIGN.md §5, one shaft for both skips: the objects that may enter the shaft from the
+        // receiver to the light during its interval ([`Self::light_shaft`]; None: unknown, all).
+        let wants_constant = self.skip_constant
+            && self.clock.fixed.is_none()
+            && self.lights[li].constant
+            && static_recv;
+        let candidates = if self.shaft_culling || wants_constant {
+            self.light_shaft(h, k, li, ek.interval)
+                .map(|shaft| self.candidates(shaft, ek.interval, [recv, recv]))
+        } else {
+            None
+        };
         // Constant when the light, the receiver and everything that could come between them are
-        // still: no moving object's swept box meets the box of the receiver and the light
-        // (a sun's shadow rays run to infinity, so any moving object counts there).
+        // still: no moving object may enter the shaft.
         let constant = self.clock.fixed.is_some()
-            || (self.skip_constant && self.lights[li].constant && static_recv && {
-                let (lo, hi) = self.element_box(h, k, ek.interval);
-                match self.lights[li].position.first() {
-                    Some(p) if !matches!(self.lights[li].kind, LightKind::Sun) => {
-                        !self.moving_occluder_meets((lo.min(*p), hi.max(*p)), None, ek.interval)
-                    }
-                    _ => !self
-                        .objects
-                        .iter()
-                        .any(|o| !self.motions[o.motion as usize].is_static()),
-                }
-            });
+            || (wants_constant
+                && candidates
+                    .as_ref()
+                    .is_some_and(|c| self.all_move_with(&c.objects, None)));
+        let occluders = if self.shaft_culling {
+            candidates.as_ref()
+        } else {
+            None
+        };
         let eval_mean = |t: f64| -> [f64; 3] {
             let f = self.place(ek.patch, t);
-            let vis = self.visibility.at(t);
+            let vis = self.snapshot(t, occluders);
             let mut acc = [0.0; 3];
             for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY) {
-                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
+                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
@@ -916,11 +1147,11 @@ impl Transport {
         let mut max_err: f64 = 0.0;
         for (m_i, &t) in times.iter().enumerate() {
             let f = self.place(ek.patch, t);
-            let vis = self.visibility.at(t);
+            let vis = self.snapshot(t, occluders);
             let s = self.clock.s(ek.interval, t);
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
+                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
                     let pred: f64 = (0..self.order).map(|i| vector[ch][i] * phi(i, s)).sum();
