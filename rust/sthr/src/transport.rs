@@ -307,6 +307,113 @@ struct Occluders {
     objects: Vec<u32>,
 }
 
+/// The shadow rays of one link over its time nodes (DESIGN.md §5). Without occluders (culling
+/// off) every ray is tested against all objects. With them, rays are tested against the
+/// candidates only; when both ends are static, the verdicts against the static candidates are
+/// the same at every time (same points, same geometry), so they are cast once, on the first
+/// pass, and reused, and only the moving candidates whose box at t meets the shaft are tested
+/// per time. A pass must visit the same (x, y) pairs in the same order each time, which holds
+/// for two static ends (their points do not depend on t).
+struct LinkRays<'a> {
+    tr: &'a Transport,
+    occluders: Option<&'a Occluders>,
+    /// Static ends with culling: the static candidates' snapshot, the moving candidates, and
+    /// the verdicts against the static ones in pass order (filled by the first pass).
+    memo: Option<Memo<'a>>,
+    /// Rays cast in the current pass.
+    cast: u64,
+}
+
+struct Memo<'a> {
+    statics: Option<Box<dyn VisibilityAt + 'a>>,
+    moving: Vec<u32>,
+    verdicts: Vec<bool>,
+    cursor: usize,
+}
+
+impl<'a> LinkRays<'a> {
+    fn new(tr: &'a Transport, occluders: Option<&'a Occluders>, static_ends: bool) -> Self {
+        let memo = occluders.filter(|_| static_ends).map(|o| {
+            let (statics, moving): (Vec<u32>, Vec<u32>) = o
+                .objects
+                .iter()
+                .partition(|&&i| tr.motions[tr.objects[i as usize].motion as usize].is_static());
+            Memo {
+                statics: if statics.is_empty() {
+                    None
+                } else {
+                    tr.visibility.at_objects(0.0, &statics, &o.shaft)
+                },
+                moving,
+                verdicts: Vec::new(),
+                cursor: 0,
+            }
+        });
+        LinkRays {
+            tr,
+            occluders,
+            memo,
+            cast: 0,
+        }
+    }
+
+    /// Start a pass at time t: the snapshot of what must be tested at t (None: nothing).
+    fn begin(&mut self, t: f64) -> Option<Box<dyn VisibilityAt + 'a>> {
+        match (&mut self.memo, self.occluders) {
+            (Some(m), Some(o)) => {
+                m.cursor = 0;
+                if m.moving.is_empty() {
+                    None
+                } else {
+                    self.tr.visibility.at_objects(t, &m.moving, &o.shaft)
+                }
+            }
+            _ => self.tr.snapshot(t, self.occluders),
+        }
+    }
+
+    /// The verdict for the segment a → b in the current pass.
+    fn visible(
+        &mut self,
+        snapshot: Option<&dyn VisibilityAt>,
+        a: DVec3,
+        b: DVec3,
+        ends: [(u32, u32); 2],
+    ) -> bool {
+        // A segment tested against anything counts as one ray, however its test is split.
+        let mut cast = false;
+        if let Some(m) = &mut self.memo {
+            let v = if let Some(v) = m.verdicts.get(m.cursor) {
+                *v
+            } else {
+                let v = m.statics.as_ref().is_none_or(|s| {
+                    cast = true;
+                    s.visible(a, b, ends)
+                });
+                m.verdicts.push(v);
+                v
+            };
+            m.cursor += 1;
+            if !v {
+                self.cast += u64::from(cast);
+                return false;
+            }
+        }
+        let v = snapshot.is_none_or(|s| {
+            cast = true;
+            s.visible(a, b, ends)
+        });
+        self.cast += u64::from(cast);
+        v
+    }
+
+    /// End a pass: count its rays.
+    fn end(&mut self) {
+        self.tr.rays.fetch_add(self.cast, Ordering::Relaxed);
+        self.cast = 0;
+    }
+}
+
 /// A computed element-to-element link.
 #[derive(Debug, Clone)]
 pub struct ElementTransfer {
@@ -784,12 +891,25 @@ impl Transport {
         emit_patch: u32,
         vis: &dyn VisibilityAt,
     ) -> f64 {
-        self.point_to_element_with(x, n, recv_patch, emitter, region, emit_patch, Some(vis))
+        let mut cast = 0u64;
+        let f = self.point_to_element_with(
+            x,
+            n,
+            recv_patch,
+            emitter,
+            region,
+            emit_patch,
+            &mut |a, b, ignore| {
+                cast += 1;
+                vis.visible(a, b, ignore)
+            },
+        );
+        self.rays.fetch_add(cast, Ordering::Relaxed);
+        f
     }
 
-    /// [`Self::point_to_element`] with `vis` None for a link whose shaft nothing can enter:
-    /// every ray would be visible, so none is cast and the visible weights are summed in the same
-    /// order (the value is bit-identical).
+    /// [`Self::point_to_element`] with the shadow-ray verdict given by `visible(x, y, ends)`
+    /// (which counts the rays it casts), called for each emitter sample point in order.
     #[allow(clippy::too_many_arguments)]
     fn point_to_element_with(
         &self,
@@ -799,7 +919,7 @@ impl Transport {
         emitter: &PlacedFace,
         region: &Region,
         emit_patch: u32,
-        vis: Option<&dyn VisibilityAt>,
+        visible: &mut dyn FnMut(DVec3, DVec3, [(u32, u32); 2]) -> bool,
     ) -> f64 {
         let (poly, count) = emitter.polygon(region);
         let (rp, ep) = (
@@ -822,31 +942,27 @@ impl Transport {
         let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
         let mut seen = 0.0;
         for (y, w) in emitter.sample_points(region, rule) {
-            if vis.is_none_or(|v| v.visible(x, y, ignore)) {
+            if visible(x, y, ignore) {
                 seen += w;
             }
-        }
-        if vis.is_some() {
-            self.rays
-                .fetch_add(rule.points.len() as u64, Ordering::Relaxed);
         }
         f * seen
     }
 
     /// Mean over the receiver region of the point-to-element form factor at time t:
     /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp.
-    /// Rays are tested against `occluders` only (None: all objects).
+    /// Shadow rays through `rays`.
     fn mean_form_factor(
         &self,
         h: &Hierarchy,
         k: ElemId,
         l: ElemId,
         t: f64,
-        occluders: Option<&Occluders>,
+        rays: &mut LinkRays<'_>,
     ) -> f64 {
         let (ek, el) = (h.get(k), h.get(l));
         let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-        let vis = self.snapshot(t, occluders);
+        let vis = rays.begin(t);
         let mut g = 0.0;
         let dist = region_distance(&fk, &ek.region, &fl, &el.region);
         for (x, w) in self.receiver_points(&fk, &ek.region, dist) {
@@ -857,9 +973,10 @@ impl Transport {
                 &fl,
                 &el.region,
                 el.patch,
-                vis.as_deref(),
+                &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
             );
         }
+        rays.end();
         g
     }
 
@@ -918,14 +1035,16 @@ impl Transport {
         } else {
             None
         };
+        let static_ends = self.common_motion(h, k, l) == Some(None);
+        let mut rays = LinkRays::new(self, occluders, static_ends);
         let g_const = if constant {
-            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom), occluders))
+            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom), &mut rays))
         } else {
             None
         };
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
         for (t, w) in self.clock.nodes(dom, &self.time_rule, 4.0, 8) {
-            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t, occluders));
+            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t, &mut rays));
             if g == 0.0 {
                 continue;
             }
@@ -953,9 +1072,10 @@ impl Transport {
             wide = link_candidates(ek.interval);
             Some(&wide)
         };
+        let mut rays = LinkRays::new(self, control_occluders, static_ends);
         for (m_i, &t) in times.iter().enumerate() {
             let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-            let vis = self.snapshot(t, control_occluders);
+            let vis = rays.begin(t);
             for (c, ab) in pts.iter().enumerate() {
                 let x = fk.point(ek.region.to_face(ab[0], ab[1]));
                 control[c * times.len() + m_i] = self.point_to_element_with(
@@ -965,9 +1085,10 @@ impl Transport {
                     &fl,
                     &el.region,
                     el.patch,
-                    vis.as_deref(),
+                    &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
                 ) as f32;
             }
+            rays.end();
         }
         ElementTransfer {
             matrix: m,

@@ -180,7 +180,9 @@ fn constant_kernel_skip_agrees_within_the_threshold() {
             d <= eps * scale,
             "constant kernels moved radiance by {d} (scale {scale})"
         );
-        assert!(a.stats.shadow_rays < b.stats.shadow_rays);
+        // With shaft culling, verdicts against static geometry are cast once per link either
+        // way, so the skip saves time nodes rather than rays.
+        assert!(a.stats.shadow_rays <= b.stats.shadow_rays);
     }
 }
 
