@@ -146,6 +146,15 @@ impl RigidMotion {
         self.keys.len() == 1
     }
 
+    /// True when the motion only translates: every key has no rotation and unit scale, so
+    /// world_from_object(t) is x ↦ x + T(t) at every t (interpolation keeps both exactly).
+    #[must_use]
+    pub fn is_translation(&self) -> bool {
+        self.keys
+            .iter()
+            .all(|k| k.rotation == DQuat::IDENTITY && k.scale == DVec3::ONE)
+    }
+
     /// True when two motions are the same function of time (their relative geometry is fixed).
     #[must_use]
     pub fn same_as(&self, other: &RigidMotion) -> bool {

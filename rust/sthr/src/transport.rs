@@ -1022,7 +1022,10 @@ impl Transport {
             let mut shaft = Shaft::new(bk, bl);
             self.cut_by_end_plane(&mut shaft, h, k, bl, span);
             self.cut_by_end_plane(&mut shaft, h, l, bk, span);
-            self.candidates(shaft, iv, ends)
+            let mut occ = self.candidates(shaft, iv, ends);
+            self.drop_own_translating_object(&mut occ, h, k, bl, span, ends);
+            self.drop_own_translating_object(&mut occ, h, l, bk, span, ends);
+            occ
         };
         let candidates = (self.shaft_culling || wants_constant).then(|| link_candidates(dom));
         let constant = self.clock.fixed.is_some()
@@ -1170,6 +1173,58 @@ impl Transport {
         let mut shaft = Shaft::new(recv, target);
         self.cut_by_end_plane(&mut shaft, h, k, target, span);
         Some(shaft)
+    }
+
+    /// For an end `e` on an object that only translates during the span (its swept box makes it
+    /// a candidate of every link it ends), test the object's own other faces in its own space,
+    /// where e stands still and the other end stays within its world box `other` less the
+    /// object's translations over the span: the shaft between the two there, cut by e's plane,
+    /// contains every shadow segment at every time of the span. The object is dropped from the
+    /// candidates when none of its other faces can meet it (DESIGN.md §5).
+    fn drop_own_translating_object(
+        &self,
+        occ: &mut Occluders,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+        ends: [(u32, u32); 2],
+    ) {
+        let el = h.get(e);
+        let p = &self.patches[el.patch as usize];
+        let motion = &self.motions[p.motion as usize];
+        if motion.is_static()
+            || span.0 == span.1
+            || !motion.is_translation()
+            || !occ.objects.contains(&p.object)
+        {
+            return;
+        }
+        let (t_lo, t_hi) = motion.bounds_over(DVec3::ZERO, DVec3::ZERO, span.0, span.1);
+        let local = p.place(&glam::DAffine3::IDENTITY);
+        let (poly, n) = local.polygon(&el.region);
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &poly[..n] {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let other_local = (other.0 - t_hi, other.1 - t_lo);
+        let mut shaft = Shaft::new((lo, hi), other_local);
+        let flatness = poly[..n]
+            .iter()
+            .map(|q| local.normal.dot(*q - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(
+            local.normal,
+            poly[0],
+            flatness,
+            other_local,
+            self.visibility.trim,
+        );
+        if !self.visibility.object_meets(p.object, &shaft, ends) {
+            occ.objects.retain(|&o| o != p.object);
+        }
     }
 
     /// [`Shaft::cut_by_end_plane`] for element `e` as one end of a link whose other end stays in

@@ -592,6 +592,19 @@ impl SceneVisibility {
         out
     }
 
+    /// Whether object `o`'s triangles, except those of the faces `ignore`, may meet `shaft`,
+    /// given in the object's own space (see [`Bvh::meets_shaft`]).
+    #[must_use]
+    pub fn object_meets(&self, o: u32, shaft: &Shaft, ignore: [(u32, u32); 2]) -> bool {
+        let skip = [
+            (ignore[0].0 == o).then_some(ignore[0].1),
+            (ignore[1].0 == o).then_some(ignore[1].1),
+        ];
+        self.objects[o as usize]
+            .0
+            .meets_shaft(shaft, skip, self.trim)
+    }
+
     /// A snapshot at time t that tests only the given objects (a link's
     /// [`Self::shaft_candidates`]), less the moving ones whose box at t misses `shaft` (the box
     /// [`VisibilityAt::visible`] itself tests first, so dropping them changes no verdict for a

@@ -263,3 +263,41 @@ fn ends_moving_together_past_a_static_wall_are_not_constant() {
         assert_eq!(t.constant, !wall, "wall {wall}");
     }
 }
+
+/// cornell: the sliding box's top face and the ceiling light. Nothing but the box itself can
+/// be near their shaft, and its other faces lie behind its top face in its own (translating)
+/// frame, so culling casts no ray for the link while the plain test casts them all — with the
+/// same matrix.
+#[test]
+fn a_translating_end_does_not_shadow_itself() {
+    let scene = scenes::cornell(8);
+    let clock = clock_of(&scene, None);
+    let on = transport(&scene, clock, true, true);
+    let off = transport(&scene, clock, false, true);
+    let (h, _) = elements(&on);
+    let find = |name: &str| {
+        let o = scene
+            .objects
+            .iter()
+            .position(|o| o.name == name)
+            .expect("object") as u32;
+        on.patches
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.object == o)
+            .map(|(i, _)| i as u32)
+            .find(|&p| on.place(p, 0.0).normal.z > 0.5 || name == "light")
+            .expect("face")
+    };
+    let (top, light) = (
+        h.roots[find("moving_box") as usize],
+        h.roots[find("light") as usize],
+    );
+    let a = on.element_transfer(&h, top, light);
+    let b = off.element_transfer(&h, top, light);
+    assert_eq!(a.matrix, b.matrix);
+    assert_eq!(a.control, b.control);
+    assert!(a.matrix[0][0] > 0.0);
+    assert_eq!(on.rays.load(Ordering::Relaxed), 0);
+    assert!(off.rays.load(Ordering::Relaxed) > 0);
+}
