@@ -245,6 +245,7 @@ fn solve_clock(
     );
     let mut tr = tr;
     tr.skip_constant = settings.skip_constant_kernels;
+    tr.shaft_culling = settings.shaft_culling;
     let mut h = Hierarchy::new(order);
     let mut total_area = 0.0;
     for (pi, p) in tr.patches.iter().enumerate() {

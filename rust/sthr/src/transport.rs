@@ -15,7 +15,7 @@ use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
 use crate::motion::RigidMotion;
 use crate::quadrature::{gauss_legendre, square_rule, triangle_rule, Rule1, Rule2};
 use crate::scene::{LightKind, Scene};
-use crate::visibility::{SceneVisibility, Visibility, VisibilityAt};
+use crate::visibility::{SceneVisibility, Shaft, Visibility, VisibilityAt};
 use glam::DVec3;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -267,6 +267,10 @@ pub struct ObjectInfo {
 pub struct Transport {
     /// Detect time-constant kernels (DESIGN.md §5); off only to measure what it saves.
     pub skip_constant: bool,
+    /// Shaft culling of shadow rays (DESIGN.md §5): a link whose shaft no other geometry can
+    /// meet casts no rays, and the others test only the objects that may; off only to measure
+    /// what it saves (the results are identical either way).
+    pub shaft_culling: bool,
     /// Input faces.
     pub patches: Vec<Patch>,
     /// Distinct rigid motions (index 0 may be static).
@@ -295,6 +299,119 @@ pub struct Transport {
     pub rays: AtomicU64,
     /// Interaction matrices computed.
     pub interactions: AtomicU64,
+}
+
+/// The objects that may block a link's shadow rays and the link's shaft (DESIGN.md §5).
+struct Occluders {
+    shaft: Shaft,
+    objects: Vec<u32>,
+}
+
+/// The shadow rays of one link over its time nodes (DESIGN.md §5). Without occluders (culling
+/// off) every ray is tested against all objects. With them, rays are tested against the
+/// candidates only; when both ends are static, the verdicts against the static candidates are
+/// the same at every time (same points, same geometry), so they are cast once, on the first
+/// pass, and reused, and only the moving candidates whose box at t meets the shaft are tested
+/// per time. A pass must visit the same (x, y) pairs in the same order each time, which holds
+/// for two static ends (their points do not depend on t).
+struct LinkRays<'a> {
+    tr: &'a Transport,
+    occluders: Option<&'a Occluders>,
+    /// Static ends with culling: the static candidates' snapshot, the moving candidates, and
+    /// the verdicts against the static ones in pass order (filled by the first pass).
+    memo: Option<Memo<'a>>,
+    /// Rays cast in the current pass.
+    cast: u64,
+}
+
+struct Memo<'a> {
+    statics: Option<Box<dyn VisibilityAt + 'a>>,
+    moving: Vec<u32>,
+    verdicts: Vec<bool>,
+    cursor: usize,
+}
+
+impl<'a> LinkRays<'a> {
+    fn new(tr: &'a Transport, occluders: Option<&'a Occluders>, static_ends: bool) -> Self {
+        let memo = occluders.filter(|_| static_ends).map(|o| {
+            let (statics, moving): (Vec<u32>, Vec<u32>) = o
+                .objects
+                .iter()
+                .partition(|&&i| tr.motions[tr.objects[i as usize].motion as usize].is_static());
+            Memo {
+                statics: if statics.is_empty() {
+                    None
+                } else {
+                    tr.visibility.at_objects(0.0, &statics, &o.shaft)
+                },
+                moving,
+                verdicts: Vec::new(),
+                cursor: 0,
+            }
+        });
+        LinkRays {
+            tr,
+            occluders,
+            memo,
+            cast: 0,
+        }
+    }
+
+    /// Start a pass at time t: the snapshot of what must be tested at t (None: nothing).
+    fn begin(&mut self, t: f64) -> Option<Box<dyn VisibilityAt + 'a>> {
+        match (&mut self.memo, self.occluders) {
+            (Some(m), Some(o)) => {
+                m.cursor = 0;
+                if m.moving.is_empty() {
+                    None
+                } else {
+                    self.tr.visibility.at_objects(t, &m.moving, &o.shaft)
+                }
+            }
+            _ => self.tr.snapshot(t, self.occluders),
+        }
+    }
+
+    /// The verdict for the segment a → b in the current pass.
+    fn visible(
+        &mut self,
+        snapshot: Option<&dyn VisibilityAt>,
+        a: DVec3,
+        b: DVec3,
+        ends: [(u32, u32); 2],
+    ) -> bool {
+        // A segment tested against anything counts as one ray, however its test is split.
+        let mut cast = false;
+        if let Some(m) = &mut self.memo {
+            let v = if let Some(v) = m.verdicts.get(m.cursor) {
+                *v
+            } else {
+                let v = m.statics.as_ref().is_none_or(|s| {
+                    cast = true;
+                    s.visible(a, b, ends)
+                });
+                m.verdicts.push(v);
+                v
+            };
+            m.cursor += 1;
+            if !v {
+                self.cast += u64::from(cast);
+                return false;
+            }
+        }
+        let v = snapshot.is_none_or(|s| {
+            cast = true;
+            s.visible(a, b, ends)
+        });
+        self.cast += u64::from(cast);
+        v
+    }
+
+    /// End a pass: count its rays.
+    fn end(&mut self) {
+        self.tr.rays.fetch_add(self.cast, Ordering::Relaxed);
+        self.cast = 0;
+    }
 }
 
 /// A computed element-to-element link.
@@ -446,6 +563,7 @@ impl Transport {
         ];
         Transport {
             skip_constant: true,
+            shaft_culling: true,
             lights: scene.lights.iter().map(LightTrack::new).collect(),
             patches,
             motions,
@@ -629,6 +747,19 @@ impl Transport {
 
     /// Swept world box of an element over an interval.
     pub fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
+        self.element_box_over(h, e, self.clock.bounds(iv))
+    }
+
+    /// The times a link over `iv` is evaluated at: [α, β], or the frozen time twice.
+    fn span(&self, iv: Interval) -> (f64, f64) {
+        match self.clock.fixed {
+            Some(t) => (t, t),
+            None => self.clock.bounds(iv),
+        }
+    }
+
+    /// Swept world box of an element over the times [a, b].
+    fn element_box_over(&self, h: &Hierarchy, e: ElemId, (a, b): (f64, f64)) -> (DVec3, DVec3) {
         let el = h.get(e);
         let p = &self.patches[el.patch as usize];
         let local = p.place(&glam::DAffine3::IDENTITY);
@@ -639,8 +770,51 @@ impl Transport {
             lo = lo.min(*v);
             hi = hi.max(*v);
         }
-        let (a, b) = self.clock.bounds(iv);
         self.motions[p.motion as usize].bounds_over(lo, hi, a, b)
+    }
+
+    /// The precomputed swept world box of moving object `oi` over `iv` (None when static).
+    fn swept_box(&self, oi: usize, iv: Interval) -> Option<(DVec3, DVec3)> {
+        let levels = self.swept[oi].as_ref()?;
+        let lvl = (iv.level as usize).min(levels.len() - 1);
+        let idx = (iv.index >> (iv.level as usize - lvl)) as usize;
+        Some(levels[lvl][idx])
+    }
+
+    /// Objects that may block a shadow ray inside `shaft` during `iv` (the faces `ends`
+    /// excepted): see [`SceneVisibility::shaft_candidates`].
+    fn candidates(&self, shaft: Shaft, iv: Interval, ends: [(u32, u32); 2]) -> Occluders {
+        let objects = self
+            .visibility
+            .shaft_candidates(&shaft, self.span(iv), ends, |oi| self.swept_box(oi, iv));
+        Occluders { shaft, objects }
+    }
+
+    /// Whether every object in `objects` moves with `motion` (None: is static), so that it
+    /// keeps its place relative to a link's ends that move that way.
+    fn all_move_with(&self, objects: &[u32], motion: Option<u32>) -> bool {
+        objects.iter().all(|&o| {
+            let m = self.objects[o as usize].motion;
+            match motion {
+                None => self.motions[m as usize].is_static(),
+                Some(mm) => m == mm,
+            }
+        })
+    }
+
+    /// A visibility snapshot at t for a link whose rays may meet only `occluders` (None: all
+    /// objects), less the moving ones that are outside the shaft at t; None when nothing can
+    /// block (every ray is visible and none is cast).
+    fn snapshot(
+        &self,
+        t: f64,
+        occluders: Option<&Occluders>,
+    ) -> Option<Box<dyn VisibilityAt + '_>> {
+        match occluders {
+            None => Some(self.visibility.at(t)),
+            Some(o) if o.objects.is_empty() => None,
+            Some(o) => self.visibility.at_objects(t, &o.objects, &o.shaft),
+        }
     }
 
     /// Whether some object moving differently from `motion` may enter `bbox` during `iv`.
@@ -666,24 +840,42 @@ impl Transport {
     }
 
     /// DESIGN.md §5: a link whose two ends move together (or are both static) and whose shaft
-    /// no other motion can enter during the interval has a time-constant kernel.
-    fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, iv: Interval) -> bool {
+    /// no other motion can enter during the interval has a time-constant kernel. `candidates` are
+    /// the objects that may meet the shaft of the two ends' swept boxes over the interval
+    /// ([`Self::candidates`]: static ones tested through their BVH, moving ones by their swept
+    /// box); the kernel is constant when every candidate moves with the ends. Static objects
+    /// count as another motion for two ends that move together.
+    fn kernel_constant(&self, h: &Hierarchy, k: ElemId, l: ElemId, candidates: &[u32]) -> bool {
         if self.clock.fixed.is_some() {
             return true;
         }
         if !self.skip_constant {
             return false;
         }
+        match self.common_motion(h, k, l) {
+            Some(m) => self.all_move_with(candidates, m),
+            None => false,
+        }
+    }
+
+    /// The motion both ends of a link share: Some(None) when both are static, Some(Some(m))
+    /// when both move with motion m, None when they move apart.
+    fn common_motion(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> Option<Option<u32>> {
         let (mk, ml) = (
             self.patches[h.get(k).patch as usize].motion,
             self.patches[h.get(l).patch as usize].motion,
         );
-        if mk != ml {
-            return false;
+        let (sk, sl) = (
+            self.motions[mk as usize].is_static(),
+            self.motions[ml as usize].is_static(),
+        );
+        if sk && sl {
+            Some(None)
+        } else if mk == ml {
+            Some(Some(mk))
+        } else {
+            None
         }
-        let (a, b) = (self.element_box(h, k, iv), self.element_box(h, l, iv));
-        let bbox = (a.0.min(b.0), a.1.max(b.1));
-        !self.moving_occluder_meets(bbox, Some(mk), iv)
     }
 
     /// Whether the two elements can never exchange light: they move together and one lies
@@ -721,6 +913,36 @@ impl Transport {
         emit_patch: u32,
         vis: &dyn VisibilityAt,
     ) -> f64 {
+        let mut cast = 0u64;
+        let f = self.point_to_element_with(
+            x,
+            n,
+            recv_patch,
+            emitter,
+            region,
+            emit_patch,
+            &mut |a, b, ignore| {
+                cast += 1;
+                vis.visible(a, b, ignore)
+            },
+        );
+        self.rays.fetch_add(cast, Ordering::Relaxed);
+        f
+    }
+
+    /// [`Self::point_to_element`] with the shadow-ray verdict given by `visible(x, y, ends)`
+    /// (which counts the rays it casts), called for each emitter sample point in order.
+    #[allow(clippy::too_many_arguments)]
+    fn point_to_element_with(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv_patch: u32,
+        emitter: &PlacedFace,
+        region: &Region,
+        emit_patch: u32,
+        visible: &mut dyn FnMut(DVec3, DVec3, [(u32, u32); 2]) -> bool,
+    ) -> f64 {
         let (poly, count) = emitter.polygon(region);
         let (rp, ep) = (
             &self.patches[recv_patch as usize],
@@ -742,41 +964,54 @@ impl Transport {
         let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
         let mut seen = 0.0;
         for (y, w) in emitter.sample_points(region, rule) {
-            if vis.visible(x, y, ignore) {
+            if visible(x, y, ignore) {
                 seen += w;
             }
         }
-        self.rays
-            .fetch_add(rule.points.len() as u64, Ordering::Relaxed);
         f * seen
     }
 
     /// Mean over the receiver region of the point-to-element form factor at time t:
     /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp.
-    fn mean_form_factor(&self, h: &Hierarchy, k: ElemId, l: ElemId, t: f64) -> f64 {
+    /// Shadow rays through `rays`.
+    fn mean_form_factor(
+        &self,
+        h: &Hierarchy,
+        k: ElemId,
+        l: ElemId,
+        t: f64,
+        rays: &mut LinkRays<'_>,
+    ) -> f64 {
         let (ek, el) = (h.get(k), h.get(l));
         let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-        let vis = self.visibility.at(t);
+        let vis = rays.begin(t);
         let mut g = 0.0;
         let dist = region_distance(&fk, &ek.region, &fl, &el.region);
         let parallel = fk.normal.dot(fl.normal) < -0.999;
         for (x, w) in self.receiver_points(&fk, &ek.region, dist, parallel) {
-            g += w * self.point_to_element(
+            g += w * self.point_to_element_with(
                 x,
                 fk.normal,
                 ek.patch,
                 &fl,
                 &el.region,
                 el.patch,
-                vis.as_ref(),
+                &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
             );
         }
+        rays.end();
         g
     }
 
     /// The interaction matrix of seed eq. 6 and the oracle's control values for receiver k and
     /// emitter l. Time integration runs over T_k ∩ T_l with the settings' Gauss rule, so
     /// reciprocity A_k|T_k| I_kl = A_l|T_l| I_lkᵀ holds for any nested pair.
+    ///
+    /// DESIGN.md §5: the shaft of the two ends' swept boxes over T_k ∩ T_l decides both skips —
+    /// the kernel is time-constant when nothing moving differently from the ends may enter it
+    /// ([`Self::kernel_constant`]), and with shaft culling the shadow rays are tested against the
+    /// objects that may enter it only (none cast when there are none). Culling never changes a
+    /// ray's verdict, so the matrix and control values are bit-identical with it off.
     #[must_use]
     pub fn element_transfer(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> ElementTransfer {
         self.interactions.fetch_add(1, Ordering::Relaxed);
@@ -793,15 +1028,49 @@ impl Transport {
         } else {
             0.5f64.powi(i32::from(dom.level) - i32::from(ek.interval.level))
         };
-        let constant = self.kernel_constant(h, k, l, dom);
+        let (rp, ep) = (
+            &self.patches[ek.patch as usize],
+            &self.patches[el.patch as usize],
+        );
+        let ends = [(rp.object, rp.face), (ep.object, ep.face)];
+        let wants_constant = self.skip_constant
+            && self.clock.fixed.is_none()
+            && self.common_motion(h, k, l).is_some();
+        let link_candidates = |iv: Interval| {
+            let span = self.span(iv);
+            let (bk, bl) = (
+                self.element_box_over(h, k, span),
+                self.element_box_over(h, l, span),
+            );
+            let mut shaft = Shaft::new(bk, bl);
+            self.cut_by_end_plane(&mut shaft, h, k, bl, span);
+            self.cut_by_end_plane(&mut shaft, h, l, bk, span);
+            let mut occ = self.candidates(shaft, iv, ends);
+            self.drop_own_translating_object(&mut occ, h, k, bl, span, ends);
+            self.drop_own_translating_object(&mut occ, h, l, bk, span, ends);
+            occ
+        };
+        let candidates = (self.shaft_culling || wants_constant).then(|| link_candidates(dom));
+        let constant = self.clock.fixed.is_some()
+            || (wants_constant
+                && candidates
+                    .as_ref()
+                    .is_some_and(|c| self.kernel_constant(h, k, l, &c.objects)));
+        let occluders = if self.shaft_culling {
+            candidates.as_ref()
+        } else {
+            None
+        };
+        let static_ends = self.common_motion(h, k, l) == Some(None);
+        let mut rays = LinkRays::new(self, occluders, static_ends);
         let g_const = if constant {
-            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom)))
+            Some(self.mean_form_factor(h, k, l, self.clock.mid(dom), &mut rays))
         } else {
             None
         };
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
         for (t, w) in self.clock.nodes(dom, &self.time_rule, 4.0, 8) {
-            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t));
+            let g = g_const.unwrap_or_else(|| self.mean_form_factor(h, k, l, t, &mut rays));
             if g == 0.0 {
                 continue;
             }
@@ -820,21 +1089,32 @@ impl Transport {
         };
         let pts = self.control_points(&ek.region);
         let mut control = vec![0f32; pts.len() * times.len()];
+        // The control times span T_k, which may be longer than T_k ∩ T_l: then they need the
+        // shaft over T_k.
+        let wide;
+        let control_occluders = if dom == ek.interval || !self.shaft_culling {
+            occluders
+        } else {
+            wide = link_candidates(ek.interval);
+            Some(&wide)
+        };
+        let mut rays = LinkRays::new(self, control_occluders, static_ends);
         for (m_i, &t) in times.iter().enumerate() {
             let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-            let vis = self.visibility.at(t);
+            let vis = rays.begin(t);
             for (c, ab) in pts.iter().enumerate() {
                 let x = fk.point(ek.region.to_face(ab[0], ab[1]));
-                control[c * times.len() + m_i] = self.point_to_element(
+                control[c * times.len() + m_i] = self.point_to_element_with(
                     x,
                     fk.normal,
                     ek.patch,
                     &fl,
                     &el.region,
                     el.patch,
-                    vis.as_ref(),
+                    &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
                 ) as f32;
             }
+            rays.end();
         }
         ElementTransfer {
             matrix: m,
@@ -852,7 +1132,7 @@ impl Transport {
         t: f64,
         recv: (u32, u32),
         two_sided: bool,
-        vis: &dyn VisibilityAt,
+        vis: Option<&dyn VisibilityAt>,
     ) -> [f64; 3] {
         let light = &self.lights[li];
         let found = light
@@ -867,12 +1147,131 @@ impl Transport {
         let Some((v, target)) = found else {
             return [0.0; 3];
         };
+        // None: the shaft to the light meets nothing, so the ray would be visible.
+        let Some(vis) = vis else {
+            return v;
+        };
         self.rays.fetch_add(1, Ordering::Relaxed);
         if vis.visible(x, target, [recv, recv]) {
             v
         } else {
             [0.0; 3]
         }
+    }
+
+    /// The shaft containing every shadow ray from receiver `k` to light `li` during `iv`: from
+    /// the receiver's swept box to the box of the light's positions over the interval (a point
+    /// for a still point or spot light), or for a sun of fixed direction d to the receiver's box
+    /// moved by −d·far (where its rays end). None for a sun whose direction changes.
+    fn light_shaft(&self, h: &Hierarchy, k: ElemId, li: usize, iv: Interval) -> Option<Shaft> {
+        let light = &self.lights[li];
+        let span = self.span(iv);
+        let recv = self.element_box_over(h, k, span);
+        let target = match light.kind {
+            LightKind::Sun => {
+                let d = light.direction.first()?;
+                if light.direction.iter().any(|x| x != d) {
+                    return None;
+                }
+                (recv.0 - *d * self.far, recv.1 - *d * self.far)
+            }
+            LightKind::Point | LightKind::Spot { .. } => {
+                // Between frames the position is interpolated linearly: the frames bracketing
+                // the span bound it.
+                let v = &light.position;
+                let n = v.len();
+                let (i0, i1) = if n <= 1 {
+                    (0, 0)
+                } else {
+                    let frame =
+                        |t: f64| ((t * self.clock.fps).max(0.0).floor() as usize).min(n - 2);
+                    (frame(span.0), frame(span.1) + 1)
+                };
+                let first = *v.get(i0)?;
+                v[i0..=i1.min(n - 1)]
+                    .iter()
+                    .fold((first, first), |(a, b), p| (a.min(*p), b.max(*p)))
+            }
+        };
+        let mut shaft = Shaft::new(recv, target);
+        self.cut_by_end_plane(&mut shaft, h, k, target, span);
+        Some(shaft)
+    }
+
+    /// For an end `e` on an object that only translates during the span (its swept box makes it
+    /// a candidate of every link it ends), test the object's own other faces in its own space,
+    /// where e stands still and the other end stays within its world box `other` less the
+    /// object's translations over the span: the shaft between the two there, cut by e's plane,
+    /// contains every shadow segment at every time of the span. The object is dropped from the
+    /// candidates when none of its other faces can meet it (DESIGN.md §5).
+    fn drop_own_translating_object(
+        &self,
+        occ: &mut Occluders,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+        ends: [(u32, u32); 2],
+    ) {
+        let el = h.get(e);
+        let p = &self.patches[el.patch as usize];
+        let motion = &self.motions[p.motion as usize];
+        if motion.is_static()
+            || span.0 == span.1
+            || !motion.is_translation()
+            || !occ.objects.contains(&p.object)
+        {
+            return;
+        }
+        let (t_lo, t_hi) = motion.bounds_over(DVec3::ZERO, DVec3::ZERO, span.0, span.1);
+        let local = p.place(&glam::DAffine3::IDENTITY);
+        let (poly, n) = local.polygon(&el.region);
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &poly[..n] {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let other_local = (other.0 - t_hi, other.1 - t_lo);
+        let mut shaft = Shaft::new((lo, hi), other_local);
+        let flatness = poly[..n]
+            .iter()
+            .map(|q| local.normal.dot(*q - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(
+            local.normal,
+            poly[0],
+            flatness,
+            other_local,
+            self.visibility.trim,
+        );
+        if !self.visibility.object_meets(p.object, &shaft, ends) {
+            occ.objects.retain(|&o| o != p.object);
+        }
+    }
+
+    /// [`Shaft::cut_by_end_plane`] for element `e` as one end of a link whose other end stays in
+    /// `other` over `span`, when e does not move during the span.
+    fn cut_by_end_plane(
+        &self,
+        shaft: &mut Shaft,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+    ) {
+        let el = h.get(e);
+        let motion = &self.motions[self.patches[el.patch as usize].motion as usize];
+        if !(motion.is_static() || span.0 == span.1) {
+            return;
+        }
+        let f = self.place(el.patch, span.0);
+        let (poly, n) = f.polygon(&el.region);
+        let flatness = poly[..n]
+            .iter()
+            .map(|p| f.normal.dot(*p - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(f.normal, poly[0], flatness, other, self.visibility.trim);
     }
 
     /// Light-to-element transfer: v_c^i = (1/(|P_k||T_k|)) ∫_{T_k} Φᵢ ∫_{P_k} E_c(p, t)/π · V dp dt,
@@ -884,28 +1283,36 @@ impl Transport {
         let p = &self.patches[ek.patch as usize];
         let recv = (p.object, p.face);
         let static_recv = self.motions[p.motion as usize].is_static();
+        // DESIGN.md §5, one shaft for both skips: the objects that may enter the shaft from the
+        // receiver to the light during its interval ([`Self::light_shaft`]; None: unknown, all).
+        let wants_constant = self.skip_constant
+            && self.clock.fixed.is_none()
+            && self.lights[li].constant
+            && static_recv;
+        let candidates = if self.shaft_culling || wants_constant {
+            self.light_shaft(h, k, li, ek.interval)
+                .map(|shaft| self.candidates(shaft, ek.interval, [recv, recv]))
+        } else {
+            None
+        };
         // Constant when the light, the receiver and everything that could come between them are
-        // still: no moving object's swept box meets the box of the receiver and the light
-        // (a sun's shadow rays run to infinity, so any moving object counts there).
+        // still: no moving object may enter the shaft.
         let constant = self.clock.fixed.is_some()
-            || (self.skip_constant && self.lights[li].constant && static_recv && {
-                let (lo, hi) = self.element_box(h, k, ek.interval);
-                match self.lights[li].position.first() {
-                    Some(p) if !matches!(self.lights[li].kind, LightKind::Sun) => {
-                        !self.moving_occluder_meets((lo.min(*p), hi.max(*p)), None, ek.interval)
-                    }
-                    _ => !self
-                        .objects
-                        .iter()
-                        .any(|o| !self.motions[o.motion as usize].is_static()),
-                }
-            });
+            || (wants_constant
+                && candidates
+                    .as_ref()
+                    .is_some_and(|c| self.all_move_with(&c.objects, None)));
+        let occluders = if self.shaft_culling {
+            candidates.as_ref()
+        } else {
+            None
+        };
         let eval_mean = |t: f64| -> [f64; 3] {
             let f = self.place(ek.patch, t);
-            let vis = self.visibility.at(t);
+            let vis = self.snapshot(t, occluders);
             let mut acc = [0.0; 3];
             for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY, false) {
-                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
+                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
@@ -939,11 +1346,11 @@ impl Transport {
         let mut max_err: f64 = 0.0;
         for (m_i, &t) in times.iter().enumerate() {
             let f = self.place(ek.patch, t);
-            let vis = self.visibility.at(t);
+            let vis = self.snapshot(t, occluders);
             let s = self.clock.s(ek.interval, t);
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_ref());
+                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
                     let pred: f64 = (0..self.order).map(|i| vector[ch][i] * phi(i, s)).sum();
