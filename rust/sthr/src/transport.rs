@@ -301,6 +301,15 @@ pub struct Transport {
     pub interactions: AtomicU64,
 }
 
+/// A visibility query for a link whose shaft no geometry meets: every segment is clear.
+struct Clear;
+
+impl VisibilityAt for Clear {
+    fn visible(&self, _a: DVec3, _b: DVec3, _ignore: [(u32, u32); 2]) -> bool {
+        true
+    }
+}
+
 /// The objects that may block a link's shadow rays and the link's shaft (DESIGN.md §5).
 struct Occluders {
     shaft: Shaft,
@@ -741,10 +750,6 @@ impl Transport {
         p.emission.map(|v| v * k)
     }
 
-    fn boxes_meet(a: (DVec3, DVec3), b: (DVec3, DVec3)) -> bool {
-        a.0.cmple(b.1).all() && b.0.cmple(a.1).all()
-    }
-
     /// Swept world box of an element over an interval.
     pub fn element_box(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> (DVec3, DVec3) {
         self.element_box_over(h, e, self.clock.bounds(iv))
@@ -815,28 +820,6 @@ impl Transport {
             Some(o) if o.objects.is_empty() => None,
             Some(o) => self.visibility.at_objects(t, &o.objects, &o.shaft),
         }
-    }
-
-    /// Whether some object moving differently from `motion` may enter `bbox` during `iv`.
-    fn moving_occluder_meets(
-        &self,
-        bbox: (DVec3, DVec3),
-        motion: Option<u32>,
-        iv: Interval,
-    ) -> bool {
-        self.objects.iter().enumerate().any(|(oi, o)| {
-            if Some(o.motion) == motion {
-                return false;
-            }
-            match &self.swept[oi] {
-                None => false,
-                Some(levels) => {
-                    let lvl = (iv.level as usize).min(levels.len() - 1);
-                    let idx = (iv.index >> (iv.level as usize - lvl)) as usize;
-                    Self::boxes_meet(levels[lvl][idx], bbox)
-                }
-            }
-        })
     }
 
     /// DESIGN.md §5: a link whose two ends move together (or are both static) and whose shaft
@@ -1584,18 +1567,33 @@ impl Transport {
                 self.element_box(h, id, iv)
             }
         };
+        // The shaft between the two ends' boxes (DESIGN.md §5): its candidate occluders decide
+        // whether the kernel is time-constant, and shadow rays are tested against them only.
+        let occluders = (self.shaft_culling || self.skip_constant).then(|| {
+            let none = (u32::MAX, u32::MAX);
+            self.candidates(Shaft::new(node_box(k), node_box(l)), iv, [none, none])
+        });
         let constant = self.clock.fixed.is_some()
-            || (self.skip_constant && all_static && {
-                let (a, b) = (node_box(k), node_box(l));
-                !self.moving_occluder_meets((a.0.min(b.0), a.1.max(b.1)), None, iv)
-            });
+            || (self.skip_constant
+                && all_static
+                && occluders
+                    .as_ref()
+                    .is_some_and(|o| self.all_move_with(&o.objects, None)));
+        let occluders = if self.shaft_culling {
+            occluders.as_ref()
+        } else {
+            None
+        };
         let nodes = if constant {
             vec![(self.clock.mid(iv), 1.0)]
         } else {
             self.clock.nodes(iv, &self.time_rule, 4.0, 8)
         };
         for &(t, w) in &nodes {
-            let vis = self.visibility.at(t);
+            // None: nothing can block these rays; they are not cast (nor counted).
+            let snapshot = self.snapshot(t, occluders);
+            let clear = snapshot.is_none();
+            let vis: Box<dyn VisibilityAt + '_> = snapshot.unwrap_or_else(|| Box::new(Clear));
             let c_emit = self.node_center(h, cl, l, t);
             // Receiver sample points: (point, normal, patch, weight).
             let pts: Vec<(DVec3, DVec3, u32, f64)> = if is_cluster(k) {
@@ -1699,8 +1697,10 @@ impl Transport {
                         }
                         wsum += geos[j];
                     }
-                    self.rays
-                        .fetch_add(order_idx.len() as u64, Ordering::Relaxed);
+                    if !clear {
+                        self.rays
+                            .fetch_add(order_idx.len() as u64, Ordering::Relaxed);
+                    }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (j, geo) in geos.iter().enumerate() {
                         node_w[j] += wt * geo * v;

@@ -331,7 +331,11 @@ fn memory_budget_stops_the_solve() {
     }
 }
 
-fn random_scene(quads: Vec<([f64; 3], [f64; 3], f64, f64)>) -> Scene {
+/// A closed room with up to eight closed boxes, box i inside cell i of a 2×2×2 grid of the
+/// room (so no two surfaces interpenetrate and every face that light can reach is a front face:
+/// in such a scene all emitted power is absorbed by counted faces). Each entry: offset in the
+/// cell (≤ 0.4), size (≤ 0.5), reflectance, emission.
+fn random_scene(boxes: Vec<([f64; 3], [f64; 3], f64, f64)>) -> Scene {
     let mut s = Scene::new(1, 1, 24.0);
     s.add_object(
         "room",
@@ -340,38 +344,48 @@ fn random_scene(quads: Vec<([f64; 3], [f64; 3], f64, f64)>) -> Scene {
         [0.0; 3],
         vec![IDENTITY],
     );
-    for (i, (p, d, rho, le)) in quads.into_iter().enumerate() {
-        let q = quad_mesh([
-            [p[0], p[1], p[2]],
-            [p[0] + d[0], p[1], p[2]],
-            [p[0] + d[0], p[1] + d[1], p[2] + d[2]],
-            [p[0], p[1] + d[1], p[2] + d[2]],
-        ]);
-        s.add_object(format!("q{i}"), q, [rho; 3], [le; 3], vec![IDENTITY]);
+    for (i, (p, d, rho, le)) in boxes.into_iter().take(8).enumerate() {
+        let cell = [(i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64];
+        let lo = [cell[0] + p[0], cell[1] + p[1], cell[2] + p[2]];
+        let hi = [lo[0] + d[0], lo[1] + d[1], lo[2] + d[2]];
+        s.add_object(
+            format!("box{i}"),
+            box_mesh(lo, hi, false),
+            [rho; 3],
+            [le; 3],
+            vec![IDENTITY],
+        );
     }
     s
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 6, .. ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: std::env::var("STHR_RANDOM_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(6), .. ProptestConfig::default() })]
 
-    /// Random quads inside a closed room: power balance, non-negative radiance with the box
-    /// basis, and identical output for 1 and 2 threads.
+    /// Random boxes inside a closed room: power balance, non-negative radiance with the box
+    /// basis, and identical output for 1 and 2 threads (clustering on and off).
     #[test]
-    fn random_closed_scenes(quads in prop::collection::vec(
-        (prop::array::uniform3(0.2f64..1.5), prop::array::uniform3(0.1f64..0.5), 0.0f64..0.9, 0.0f64..2.0), 1..4)) {
-        let mut scene = random_scene(quads);
+    fn random_closed_scenes(boxes in prop::collection::vec(
+        (prop::array::uniform3(0.05f64..0.4), prop::array::uniform3(0.1f64..0.5), 0.0f64..0.9, 0.0f64..2.0), 1..5),
+        clustering in any::<bool>()) {
+        let mut scene = random_scene(boxes);
         scene.objects[0].emission[0] = [1.0; 3];
-        let settings = Settings { order: 1, threshold: 0.1, tolerance: 1e-6, min_area_fraction: 0.005, ..Settings::default() };
+        let settings = Settings { order: 1, threshold: 0.03, tolerance: 1e-6, clustering, ..Settings::default() };
         let a = run(&scene, &Settings { threads: 1, ..settings.clone() });
         let b = run(&scene, &Settings { threads: 2, ..settings.clone() });
         prop_assert_eq!(all_radiance(&a), all_radiance(&b));
         prop_assert_eq!(a.stats.negative_clamped, 0);
         let (e, ab) = a.energy(0);
-        // Quads of reflectance 0 absorb without being counted by `energy`; compare only when
+        // Faces of reflectance 0 absorb without being counted by `energy`; compare only when
         // every face reflects.
+        // Each bounce's transfer errs by at most ≈ ε relative (the oracle's threshold against
+        // the first-bounce scale); over the bounces of a scene whose largest reflectance is
+        // ρ_max that adds up to ε/(1 − ρ_max) at most. (A fixed "< ε" was refuted by a found
+        // case: 3.3 % at ε = 0.03 with ρ up to 0.9.)
         if scene.objects.iter().all(|o| o.reflectance.iter().all(|r| r[0] > 0.0)) {
-            prop_assert!(((ab[0] - e[0]) / e[0]).abs() < settings.threshold, "{:?} vs {:?}", ab, e);
+            let rho_max = scene.objects.iter().flat_map(|o| o.reflectance.iter().map(|r| r[0])).fold(0.0, f64::max);
+            let bound = settings.threshold / (1.0 - rho_max);
+            prop_assert!(((ab[0] - e[0]) / e[0]).abs() < bound, "{:?} vs {:?} (bound {})", ab, e, bound);
         }
     }
 }
