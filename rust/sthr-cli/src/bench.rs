@@ -86,6 +86,14 @@ pub struct BenchArgs {
     /// Worker threads per solve (0 = all cores).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Also write every run's grid samples (frames × points × 3, float32, points.csv order) as
+    /// OUT/samples_<method>_o<order>_<threshold>.npy (the reference as samples_reference_….npy),
+    /// e.g. for per-object comparisons with an external reference (not with --ref-stride).
+    #[arg(long)]
+    pub save_samples: bool,
+    /// Diagnostics: solve every run (and the reference) with lazy clustering off.
+    #[arg(long)]
+    pub no_clustering: bool,
 }
 
 /// Reference method.
@@ -259,11 +267,17 @@ impl Row {
 
 static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
 
+/// `--no-clustering`: whether every solve uses lazy clustering.
+static CLUSTERING: Mutex<bool> = Mutex::new(true);
+
 /// Run `sthr bench`.
 ///
 /// # Errors
 /// Bad arguments, a failed or cancelled solve, files that cannot be written.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Ok(mut g) = CLUSTERING.lock() {
+        *g = !args.no_clustering;
+    }
     if args.grid == 0 {
         bail!("--grid must be at least 1");
     }
@@ -426,6 +440,7 @@ fn bench_scene(
     };
     let (ref_sol, ref_time) = run_solve(&scene, &ref_cfg, args.threads)?;
     let mut ref_grid = sample_grid(&ref_sol, &points, frames);
+    save_samples(args, &ref_cfg, &ref_grid, frames, points.len())?;
     let mut ref_corners = gather_corners(&ref_sol, &corner_objects, frames);
     let weights: Vec<f64> = points.iter().map(|p| p.weight).collect();
     let mut rows = Vec::new();
@@ -579,6 +594,10 @@ fn bench_scene(
             &corner_objects,
         );
         report_row(&row, &args.metric);
+        if args.save_samples {
+            let grid = sample_grid(&sol, &points, frames);
+            save_samples(args, cfg, &grid, frames, points.len())?;
+        }
         push_series(
             series,
             &label_short,
@@ -594,6 +613,54 @@ fn bench_scene(
     speedup_table(&label_short, &sweep, &args.metric, speedups);
     rows.extend(sweep);
     Ok(rows)
+}
+
+/// `--save-samples`: OUT/samples_<label>_o<order>_<threshold>.npy.
+fn save_samples(
+    args: &BenchArgs,
+    cfg: &Config,
+    grid: &[f32],
+    frames: usize,
+    np: usize,
+) -> Result<()> {
+    if !args.save_samples {
+        return Ok(());
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let path = args.out.join(format!(
+        "samples_{}_o{}_{}.npy",
+        cfg.label, cfg.order, cfg.threshold
+    ));
+    write_npy_f32(&path, &[frames, np, 3], grid)
+}
+
+/// Write a little-endian float32 C-order .npy file (version 1.0).
+fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
+    let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+    let shape_txt = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_txt}, }}");
+    // Magic (6) + version (2) + length (2) + header + '\n', padded to a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + 4 * data.len());
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(
+        &u16::try_from(header.len())
+            .context("npy header too long")?
+            .to_le_bytes(),
+    );
+    bytes.extend_from_slice(header.as_bytes());
+    for x in data {
+        bytes.extend_from_slice(&x.to_le_bytes());
+    }
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
 fn report_row(r: &Row, metric: &str) {
@@ -616,12 +683,14 @@ fn report_row(r: &Row, metric: &str) {
 /// Solve one configuration on a worker thread (Ctrl-C cancels); returns the solution and the
 /// wall time in seconds. Peak memory is measured per run by resetting the process's VmHWM.
 fn run_solve(scene: &Scene, cfg: &Config, threads: usize) -> Result<(Solution, f64)> {
+    let clustering = CLUSTERING.lock().map_or(true, |g| *g);
     let settings = Settings {
         method: cfg.method,
         order: cfg.order,
         threshold: cfg.threshold,
         min_area_fraction: cfg.min_area,
         threads,
+        clustering,
         ..Settings::default()
     };
     let progress = Arc::new(Progress::new());
