@@ -841,6 +841,64 @@ impl Transport {
         }
     }
 
+    /// DESIGN.md §5 for two ends that move together with a moving motion m while static objects
+    /// meet the world shaft swept over the interval: the kernel is still constant at every time
+    /// node of the link's quadrature when, at each node t, no static candidate meets the ends'
+    /// shaft placed at t (the shaft is fixed in m's frame), and every moving candidate moves
+    /// with m. Exact for the quadrature: the kernel is evaluated only at those nodes.
+    fn clear_in_moving_frame(
+        &self,
+        h: &Hierarchy,
+        k: ElemId,
+        l: ElemId,
+        candidates: &[u32],
+        dom: Interval,
+    ) -> bool {
+        let Some(Some(m)) = self.common_motion(h, k, l) else {
+            return false;
+        };
+        let mut statics = Vec::new();
+        for &o in candidates {
+            let om = self.objects[o as usize].motion;
+            if om == m {
+                continue;
+            }
+            if !self.motions[om as usize].is_static() {
+                return false;
+            }
+            statics.push(o);
+        }
+        let local_box = |e: ElemId| {
+            let el = h.get(e);
+            let local = self.patches[el.patch as usize].place(&glam::DAffine3::IDENTITY);
+            let (poly, n) = local.polygon(&el.region);
+            let mut lo = DVec3::splat(f64::INFINITY);
+            let mut hi = DVec3::splat(f64::NEG_INFINITY);
+            for v in &poly[..n] {
+                lo = lo.min(*v);
+                hi = hi.max(*v);
+            }
+            (lo, hi)
+        };
+        let local = Shaft::new(local_box(k), local_box(l));
+        let (pk, pl) = (
+            &self.patches[h.get(k).patch as usize],
+            &self.patches[h.get(l).patch as usize],
+        );
+        let ends = [(pk.object, pk.face), (pl.object, pl.face)];
+        self.clock
+            .nodes(dom, &self.time_rule, 4.0, 8)
+            .iter()
+            .all(|&(t, _)| {
+                let frame_from_world = self.motions[m as usize].at(t).inverse();
+                statics.iter().all(|&o| {
+                    let world_from_o = self.motions[self.objects[o as usize].motion as usize].at(t);
+                    let shaft = local.in_object_space(&(frame_from_world * world_from_o));
+                    !self.visibility.object_meets(o, &shaft, ends)
+                })
+            })
+    }
+
     /// The motion both ends of a link share: Some(None) when both are static, Some(Some(m))
     /// when both move with motion m, None when they move apart.
     fn common_motion(&self, h: &Hierarchy, k: ElemId, l: ElemId) -> Option<Option<u32>> {
@@ -1036,9 +1094,10 @@ impl Transport {
         let candidates = (self.shaft_culling || wants_constant).then(|| link_candidates(dom));
         let constant = self.clock.fixed.is_some()
             || (wants_constant
-                && candidates
-                    .as_ref()
-                    .is_some_and(|c| self.kernel_constant(h, k, l, &c.objects)));
+                && candidates.as_ref().is_some_and(|c| {
+                    self.kernel_constant(h, k, l, &c.objects)
+                        || self.clear_in_moving_frame(h, k, l, &c.objects, dom)
+                }));
         let occluders = if self.shaft_culling {
             candidates.as_ref()
         } else {
