@@ -31,6 +31,7 @@ class _SettingsDict(TypedDict):
     max_time_level: int | None
     memory_budget_mb: float | None
     clustering: bool
+    clustering_min_faces: int
     skip_constant_kernels: bool
     shaft_culling: bool
 
@@ -154,6 +155,7 @@ class Settings:
     max_time_level: int | None
     memory_budget_mb: float | None
     clustering: bool
+    clustering_min_faces: int
     skip_constant_kernels: bool
     shaft_culling: bool
 
@@ -175,6 +177,7 @@ class Settings:
         max_time_level: int | None = ...,
         memory_budget_mb: float | None = ...,
         clustering: bool = ...,
+        clustering_min_faces: int = ...,
         skip_constant_kernels: bool = ...,
         shaft_culling: bool = ...,
     ) -> None: ...

@@ -13,7 +13,7 @@ FIELDS = [
     "method", "order", "threshold", "min_area_fraction", "transfer_cutoff", "max_iterations",
     "tolerance", "space_points", "time_points", "visibility_points", "threads",
     "smoothing_angle", "max_time_level", "memory_budget_mb", "clustering",
-    "skip_constant_kernels", "shaft_culling",
+    "clustering_min_faces", "skip_constant_kernels", "shaft_culling",
 ]
 
 
@@ -41,7 +41,7 @@ def test_every_field_is_a_keyword_and_attribute():
         "transfer_cutoff": 0.1, "max_iterations": 12, "tolerance": 1e-3, "space_points": 4,
         "time_points": 6, "visibility_points": 3, "threads": 2, "smoothing_angle": 0.25,
         "max_time_level": 4, "memory_budget_mb": 100.0, "clustering": True,
-        "skip_constant_kernels": False, "shaft_culling": False,
+        "clustering_min_faces": 50, "skip_constant_kernels": False, "shaft_culling": False,
     }
     assert sorted(values) == sorted(FIELDS)
     s = sthr.Settings(**values)

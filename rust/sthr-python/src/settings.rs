@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 17] = [
+pub(crate) const FIELDS: [&str; 18] = [
     "method",
     "order",
     "threshold",
@@ -24,6 +24,7 @@ pub(crate) const FIELDS: [&str; 17] = [
     "max_time_level",
     "memory_budget_mb",
     "clustering",
+    "clustering_min_faces",
     "skip_constant_kernels",
     "shaft_culling",
 ];
@@ -113,6 +114,7 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
         "time_points" => s.time_points = count(py, name, value)?,
         "visibility_points" => s.visibility_points = count(py, name, value)?,
         "threads" => s.threads = count(py, name, value)?,
+        "clustering_min_faces" => s.clustering_min_faces = count(py, name, value)?,
         "smoothing_angle" => s.smoothing_angle = real(name, value)?,
         "max_time_level" => {
             s.max_time_level = if value.is_none() {
@@ -417,5 +419,15 @@ impl PySettings {
     #[setter]
     fn set_clustering(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "clustering", v)
+    }
+
+    /// Clustering applies from this many faces up (default 1000; 0 = always).
+    #[getter]
+    fn clustering_min_faces(&self) -> usize {
+        self.inner.clustering_min_faces
+    }
+    #[setter]
+    fn set_clustering_min_faces(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "clustering_min_faces", v)
     }
 }

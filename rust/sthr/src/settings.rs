@@ -52,6 +52,11 @@ pub struct Settings {
     /// linking every pair of faces (O(n²) initial links). On by default; off reproduces the
     /// face-level solver (the closed-form tests use it, see docs/algorithm.md).
     pub clustering: bool,
+    /// Clustering applies only to scenes with at least this many faces: below, linking every
+    /// pair of faces is cheap and the face-level solver is the more accurate (clustered links
+    /// carry up to ε·scale each; on the Cornell box their sum darkens indirect light by up to
+    /// 14 % — docs/algorithm.md). 0 clusters every scene.
+    pub clustering_min_faces: usize,
     /// Compute links whose kernel cannot change over their interval once, at one time
     /// (DESIGN.md §5). Only turned off to measure what it saves.
     pub skip_constant_kernels: bool,
@@ -78,6 +83,7 @@ impl Default for Settings {
             max_time_level: None,
             memory_budget_mb: None,
             clustering: true,
+            clustering_min_faces: 1000,
             skip_constant_kernels: true,
             shaft_culling: true,
         }

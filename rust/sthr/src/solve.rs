@@ -363,6 +363,13 @@ impl Solver<'_> {
         Ok(())
     }
 
+    /// Whether this solve starts from the root cluster (Settings::clustering and
+    /// Settings::clustering_min_faces).
+    fn clustered(&self) -> bool {
+        let n = self.h.roots.len();
+        self.settings.clustering && n > 1 && n >= self.settings.clustering_min_faces
+    }
+
     /// Step 1: roots are already built; link lights and faces, and find the radiance scale.
     fn initial_links(&mut self) -> Result<()> {
         let n = self.h.roots.len();
@@ -375,7 +382,7 @@ impl Solver<'_> {
                 links.push(Link::new(self.h.roots[r], Source::Light(li as u32)));
             }
         }
-        if self.settings.clustering && n > 1 {
+        if self.clustered() {
             // Lazy clustering: the root cluster's self-link is the only surface link.
             self.clusters = Clusters::with_root(&self.tr, &self.h);
             self.clusters.update(&self.h);
@@ -383,7 +390,7 @@ impl Solver<'_> {
             links.push(Link::new(root, Source::Element(root)));
         }
         // Only faces that can ever be bright need to emit: any face reflects, unless black and dark.
-        for k in 0..if self.settings.clustering { 0 } else { n } {
+        for k in 0..if self.clustered() { 0 } else { n } {
             for l in 0..n {
                 let (rk, rl) = (self.h.roots[k], self.h.roots[l]);
                 let pl = &self.tr.patches[self.h.get(rl).patch as usize];
@@ -412,7 +419,7 @@ impl Solver<'_> {
                 }
             }
         }
-        if self.settings.clustering {
+        if self.clustered() {
             // The initial cluster link says little about the first bounce: estimate it from
             // the brightest emissive faces (up to 64) with the analytic form factor from each
             // face's centre, without visibility.

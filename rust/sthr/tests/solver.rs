@@ -113,6 +113,7 @@ fn energy_balance_in_a_closed_scene() {
                     tolerance: 1e-7,
                     threshold,
                     clustering,
+                    clustering_min_faces: 0,
                     ..Settings::default()
                 },
             );
@@ -202,6 +203,7 @@ fn moving_receiver_closed_forms() {
             let settings = Settings {
                 order,
                 clustering,
+                clustering_min_faces: 0,
                 ..Settings::default()
             };
             let sol = run(&scene, &settings);
@@ -471,6 +473,7 @@ fn animated_emission_is_followed() {
 fn clustering_keeps_closed_form_identities() {
     let settings = Settings {
         clustering: true,
+        clustering_min_faces: 0,
         tolerance: 1e-6,
         ..Settings::default()
     };
@@ -484,6 +487,7 @@ fn clustering_keeps_closed_form_identities() {
         &scene,
         &Settings {
             clustering: true,
+            clustering_min_faces: 0,
             ..Settings::default()
         },
     );
@@ -517,7 +521,10 @@ fn clustered_matches_unclustered_2k() {
 }
 
 fn compare_clustering(scene: &sthr::Scene) {
-    let on = Settings::default();
+    let on = Settings {
+        clustering_min_faces: 0,
+        ..Settings::default()
+    };
     let off = Settings {
         clustering: false,
         ..Settings::default()
