@@ -1,6 +1,6 @@
 """Cost growth of space-time radiosity (docs/benchmarks.md, "Cost growth").
 
-Solves SPOTS (M2, default quality, clustering on) at three polygon counts (walls cut into
+Solves SPOTS (M2, default quality, clustering on at every size) at three polygon counts (walls cut into
 n × n quads: 408, 888 and 1 758 faces, about ×2 each) and at three animation lengths with the
 same motion (150, 300, 600 frames of one full turn of the spotlights, ×2 each), one after the
 other, and prints a Markdown table of wall time, peak memory, elements and links with the ratio
@@ -21,7 +21,7 @@ import tempfile
 def solve(sthr: str, args: list[str]) -> dict[str, float]:
     with tempfile.TemporaryDirectory() as out:
         text = subprocess.run(
-            [sthr, "solve", "--quiet", "--out", out, *args],
+            [sthr, "solve", "--quiet", "--clustering-min-faces", "0", "--out", out, *args],
             check=True,
             capture_output=True,
             text=True,

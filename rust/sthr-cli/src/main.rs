@@ -111,6 +111,9 @@ struct SolveArgs {
     /// see docs/algorithm.md).
     #[arg(long)]
     no_clustering: bool,
+    /// Cluster scenes from this many faces up (default 1000; 0 = always).
+    #[arg(long)]
+    clustering_min_faces: Option<usize>,
     /// Turn off the time-constant-kernel skip (to measure what it saves).
     #[arg(long)]
     no_skip_constant: bool,
@@ -233,6 +236,9 @@ fn solve(args: &SolveArgs) -> Result<()> {
     settings.threads = args.threads;
     settings.memory_budget_mb = args.memory_budget_mb;
     settings.clustering = !args.no_clustering;
+    if let Some(n) = args.clustering_min_faces {
+        settings.clustering_min_faces = n;
+    }
     settings.skip_constant_kernels = !args.no_skip_constant;
     settings.shaft_culling = !args.no_shaft_culling;
 
