@@ -765,9 +765,15 @@ impl Transport {
 
     /// Swept world box of an element over the times [a, b].
     fn element_box_over(&self, h: &Hierarchy, e: ElemId, (a, b): (f64, f64)) -> (DVec3, DVec3) {
+        let (lo, hi) = self.element_local_box(h, e);
+        let motion = self.patches[h.get(e).patch as usize].motion;
+        self.motions[motion as usize].bounds_over(lo, hi, a, b)
+    }
+
+    /// Box of an element in its object's own space.
+    fn element_local_box(&self, h: &Hierarchy, e: ElemId) -> (DVec3, DVec3) {
         let el = h.get(e);
-        let p = &self.patches[el.patch as usize];
-        let local = p.place(&glam::DAffine3::IDENTITY);
+        let local = self.patches[el.patch as usize].place(&glam::DAffine3::IDENTITY);
         let (poly, n) = local.polygon(&el.region);
         let mut lo = DVec3::splat(f64::INFINITY);
         let mut hi = DVec3::splat(f64::NEG_INFINITY);
@@ -775,7 +781,7 @@ impl Transport {
             lo = lo.min(*v);
             hi = hi.max(*v);
         }
-        self.motions[p.motion as usize].bounds_over(lo, hi, a, b)
+        (lo, hi)
     }
 
     /// The precomputed swept world box of moving object `oi` over `iv` (None when static).
@@ -868,19 +874,7 @@ impl Transport {
             }
             statics.push(o);
         }
-        let local_box = |e: ElemId| {
-            let el = h.get(e);
-            let local = self.patches[el.patch as usize].place(&glam::DAffine3::IDENTITY);
-            let (poly, n) = local.polygon(&el.region);
-            let mut lo = DVec3::splat(f64::INFINITY);
-            let mut hi = DVec3::splat(f64::NEG_INFINITY);
-            for v in &poly[..n] {
-                lo = lo.min(*v);
-                hi = hi.max(*v);
-            }
-            (lo, hi)
-        };
-        let local = Shaft::new(local_box(k), local_box(l));
+        let local = Shaft::new(self.element_local_box(h, k), self.element_local_box(h, l));
         let (pk, pl) = (
             &self.patches[h.get(k).patch as usize],
             &self.patches[h.get(l).patch as usize],
