@@ -416,13 +416,19 @@ pub fn spots_subdivided(frames: usize, n: usize) -> Scene {
             vec![translation(*x, *y, 0.0)],
         );
     }
-    let duration = frames as f64 / 25.0;
+    spots_lights(&mut s, frames, frames as f64 / 25.0);
+    s
+}
+
+/// SPOTS' four spotlights under the ceiling (25 fps), each sweeping the walls once every
+/// `period` seconds.
+pub(crate) fn spots_lights(s: &mut Scene, frames: usize, period: f64) {
+    let tilt = 55f64.to_radians();
     for i in 0..4 {
         let phase = PI / 2.0 * i as f64;
         let direction: Vec<[f64; 3]> = (0..frames)
             .map(|f| {
-                let a = phase + 2.0 * PI * (f as f64 / 25.0) / duration;
-                let tilt = 55f64.to_radians();
+                let a = phase + 2.0 * PI * (f as f64 / 25.0) / period;
                 [a.cos() * tilt.sin(), a.sin() * tilt.sin(), -tilt.cos()]
             })
             .collect();
@@ -438,7 +444,6 @@ pub fn spots_subdivided(frames: usize, n: usize) -> Scene {
             intensity: vec![60.0],
         });
     }
-    s
 }
 
 /// A mostly static scene: the SPOTS room and boxes lit by one static spotlight, with one small

@@ -2,7 +2,7 @@
 //! articulated walking robots and static clutter.
 
 use super::shapes::{about, mul, rot_x, rot_z, MeshBuilder, Sides};
-use crate::scene::{translation, Light, LightKind, Matrix4, Scene, IDENTITY};
+use crate::scene::{translation, Matrix4, Scene, IDENTITY};
 use std::f64::consts::PI;
 
 /// Default detail of [`robots`].
@@ -391,27 +391,7 @@ pub fn robots_with(detail: usize, frames: usize) -> Scene {
         }
     }
     // SPOTS' spotlights, turning at the same speed whatever the clip length.
-    for i in 0..4 {
-        let phase = PI / 2.0 * i as f64;
-        let tilt = 55f64.to_radians();
-        let direction: Vec<[f64; 3]> = (0..frames)
-            .map(|f| {
-                let a = phase + 2.0 * PI * (f as f64 / ROBOTS_FPS) / SPOT_PERIOD;
-                [a.cos() * tilt.sin(), a.sin() * tilt.sin(), -tilt.cos()]
-            })
-            .collect();
-        s.add_light(Light {
-            name: format!("spot_{i}"),
-            kind: LightKind::Spot {
-                cone_angle: 45f64.to_radians(),
-                blend: 0.3,
-            },
-            position: vec![[4.0 + 0.5 * phase.cos(), 4.0 + 0.5 * phase.sin(), 2.8]],
-            direction,
-            color: vec![[1.0, 1.0, 1.0]],
-            intensity: vec![60.0],
-        });
-    }
+    super::spots_lights(&mut s, frames, SPOT_PERIOD);
     s
 }
 
