@@ -542,8 +542,10 @@ impl Solver<'_> {
         Ok(())
     }
 
-    /// The oracle's verdict on a link with the current radiance.
-    fn verdict(&self, l: &Link) -> Verdict {
+    /// The oracle's verdict on a link with the current radiance. `share` is the link's part of
+    /// what its receiver gathers (time mean, channel sum; 1 when unknown): the part of ε its
+    /// emitter-spread bias may use.
+    fn verdict(&self, l: &Link, share: f64) -> Verdict {
         if let Source::Element(e) = l.source {
             if is_cluster(e) || is_cluster(l.receiver) {
                 // Cluster links: bound ρ_max · B_max · g_max against ε (cluster module docs).
@@ -591,7 +593,16 @@ impl Solver<'_> {
                     &l.coef, &el.b, &emit_at, rho, order, &l.control, nc, &s_recv,
                 );
                 // The direct value uses the emitter's mean radiance; where the emitter is already
-                // subdivided, its children's spread bounds the error of that mean.
+                // subdivided, its children's spread bounds the error of that mean. Unlike the
+                // variation over the receiver, that error is a bias with one sign for all of a
+                // receiver's links (an emitter's brighter parts are, as a rule, the ones nearer
+                // to what it lights, so the mean underestimates), so the receiver's links add
+                // their biases up. ε is therefore shared out in proportion to what each link
+                // carries: the spread is charged 1/share times, so the biases of a receiver's
+                // links sum to at most ε (the test amounts to ρ·I_k·ΔB/B̄ > ε, the receiver's
+                // irradiance times the emitter's relative spread). Charged once per link, the
+                // Cornell ceiling, lit only indirectly, came out 17 % darker at the default ε
+                // than at ε/25.
                 let mut spread: f64 = 0.0;
                 if let Children::Space(ids) = el.children {
                     for c in ids {
@@ -602,6 +613,7 @@ impl Solver<'_> {
                         }
                     }
                 }
+                let spread = spread / share.clamp(1e-6, 1.0);
                 if spread > max_err && max_err + spread > eps {
                     return Verdict::Emitter;
                 }
@@ -616,12 +628,35 @@ impl Solver<'_> {
         let mut changed = false;
         loop {
             self.progress.check()?;
+            // What each element gathers over all its links (time mean, channel sum).
+            let mut gathered = vec![0.0f64; self.h.elements.len()];
+            for l in &self.links {
+                let v = self.link_value(l);
+                let c: f64 = (0..3).map(|ch| v[ch][0]).sum();
+                for (m, w) in self.link_targets(l) {
+                    gathered[m as usize] += w * c;
+                }
+            }
             let verdicts: Vec<Verdict> = {
                 let this = &*self;
                 pending
                     .par_iter()
                     .with_min_len(16)
-                    .map(|&i| this.verdict(&this.links[i]))
+                    .map(|&i| {
+                        let l = &this.links[i];
+                        let total = if is_cluster(l.receiver) {
+                            0.0
+                        } else {
+                            gathered[l.receiver as usize]
+                        };
+                        let share = if total > 0.0 {
+                            let v = this.link_value(l);
+                            (0..3).map(|ch| v[ch][0]).sum::<f64>() / total
+                        } else {
+                            1.0
+                        };
+                        this.verdict(l, share)
+                    })
                     .collect()
             };
             self.stats.oracle_calls += pending.len() as u64;

@@ -978,6 +978,24 @@ impl Transport {
         emit_patch: u32,
         visible: &mut dyn FnMut(DVec3, DVec3, [(u32, u32); 2]) -> bool,
     ) -> f64 {
+        let f = self.unoccluded_factor(x, n, recv_patch, emitter, region, emit_patch);
+        if f <= 0.0 {
+            return 0.0;
+        }
+        f * self.visible_fraction(x, n, recv_patch, emitter, region, emit_patch, visible)
+    }
+
+    /// Lambert's point-to-polygon form factor F(x, n → P_l) without visibility (both
+    /// hemispheres for a two-sided receiver).
+    fn unoccluded_factor(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv_patch: u32,
+        emitter: &PlacedFace,
+        region: &Region,
+        emit_patch: u32,
+    ) -> f64 {
         let (poly, count) = emitter.polygon(region);
         let (rp, ep) = (
             &self.patches[recv_patch as usize],
@@ -988,27 +1006,113 @@ impl Transport {
             // A thin two-sided receiver gathers from both hemispheres.
             f += point_to_polygon(x, -n, &poly[..count], emitter.normal, ep.two_sided);
         }
-        if f <= 0.0 {
-            return 0.0;
-        }
+        f
+    }
+
+    /// Visible fraction of emitter region P_l from x, V(x) = Σ_j w_j k(x, y_j) v(x, y_j) /
+    /// Σ_j w_j k(x, y_j) over the emitter's visibility rule y_j, with k = cosθ_x cosθ_y / r⁴
+    /// the point-to-point kernel (per unit area, up to π) and v the shadow-ray verdict.
+    ///
+    /// Weighting by k rather than by area alone: from a receiver point near a large emitter
+    /// the nearby part carries most of F, and occluders mostly stand away from it, so an
+    /// area-weighted fraction came out systematically low (on the Cornell box the boxes'
+    /// indirect light rose 8–15 % at the default threshold when this changed). Where every
+    /// sample is at a grazing angle (Σ k = 0) the area weights are used.
+    #[allow(clippy::too_many_arguments)]
+    fn visible_fraction(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv_patch: u32,
+        emitter: &PlacedFace,
+        region: &Region,
+        emit_patch: u32,
+        visible: &mut dyn FnMut(DVec3, DVec3, [(u32, u32); 2]) -> bool,
+    ) -> f64 {
         let rule = self.vis_rule(region);
         let (rp, ep) = (
             &self.patches[recv_patch as usize],
             &self.patches[emit_patch as usize],
         );
         let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
-        let mut seen = 0.0;
+        let (mut seen_k, mut total_k, mut seen_w) = (0.0, 0.0, 0.0);
         for (y, w) in emitter.sample_points(region, rule) {
+            let d = y - x;
+            let r2 = d.length_squared();
+            let cos_x = if rp.two_sided {
+                n.dot(d).abs()
+            } else {
+                n.dot(d).max(0.0)
+            };
+            let cos_y = if ep.two_sided {
+                emitter.normal.dot(d).abs()
+            } else {
+                (-emitter.normal.dot(d)).max(0.0)
+            };
+            let k = if r2 > 0.0 {
+                w * cos_x * cos_y / (r2 * r2)
+            } else {
+                0.0
+            };
+            total_k += k;
             if visible(x, y, ignore) {
-                seen += w;
+                seen_k += k;
+                seen_w += w;
             }
         }
-        f * seen
+        if total_k > 0.0 && total_k.is_finite() {
+            seen_k / total_k
+        } else {
+            seen_w
+        }
+    }
+
+    /// Visibility sample points of a receiver region: a jittered 3×3 stratification of the
+    /// region (of the unit square folded onto the triangle for a triangle region), with equal
+    /// weights. The jitter is a hash of the patch, the region and the stratum, so the points
+    /// are fixed in the face's own frame: the same at every time node and for any thread count.
+    ///
+    /// Visibility is discontinuous over the receiver, and a Gauss rule puts a fixed, unequal
+    /// weight on each node: the 3×3 rule's centre node carries 20 % of the element, so an
+    /// occluder over the middle of an element (the Cornell light, 1 mm below the ceiling's
+    /// centre, covers 4 % of it) blocked 20 % of every coarse link to that element (with the
+    /// emitters refined, the ceiling came out 17 % darker on the Gauss nodes than on 4×4 cells
+    /// of them). Equal weights at stratified points bound a single verdict's share by 1/9 and
+    /// are unbiased over occluder positions.
+    fn visibility_points(&self, face: &PlacedFace, patch: u32, region: &Region) -> Vec<DVec3> {
+        let corners = region.corners();
+        let mut seed = u64::from(patch).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        for c in &corners {
+            seed = splitmix64(seed ^ c[0].to_bits());
+            seed = splitmix64(seed ^ c[1].to_bits());
+        }
+        let m = 3;
+        let mut out = Vec::with_capacity(m * m);
+        for i in 0..m {
+            for j in 0..m {
+                let h = splitmix64(seed ^ ((i * m + j) as u64));
+                let ja = (h >> 11) as f64 / (1u64 << 53) as f64;
+                let jb = (splitmix64(h) >> 11) as f64 / (1u64 << 53) as f64;
+                let (mut a, mut b) = ((i as f64 + ja) / m as f64, (j as f64 + jb) / m as f64);
+                if region.is_tri() && a + b > 1.0 {
+                    (a, b) = (1.0 - a, 1.0 - b);
+                }
+                out.push(face.point(region.to_face(a, b)));
+            }
+        }
+        out
     }
 
     /// Mean over the receiver region of the point-to-element form factor at time t:
-    /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp.
-    /// Shadow rays through `rays`.
+    /// (1/|P_k|) ∫_{P_k} ∫_{P_l} k dq dp, estimated as F̄₀ · V̄ with
+    ///
+    /// F̄₀ = Σ_g w_g F(x_g) (the unoccluded factor at the receiver's Gauss points, exact to
+    /// the rule's order), V̄ = Σ_u F(x_u) V(x_u) / Σ_u F(x_u) (the F-weighted visible fraction at
+    /// the stratified visibility points x_u of [`Self::visibility_points`]).
+    ///
+    /// Unoccluded (V ≡ 1) this is F̄₀ exactly, so closed forms and closed-box balances keep
+    /// their accuracy; only the discontinuous factor is sampled with equal weights. Shadow rays
+    /// through `rays`, 9 receiver points × the emitter's visibility rule per call.
     fn mean_form_factor(
         &self,
         h: &Hierarchy,
@@ -1019,12 +1123,27 @@ impl Transport {
     ) -> f64 {
         let (ek, el) = (h.get(k), h.get(l));
         let (fk, fl) = (self.place(ek.patch, t), self.place(el.patch, t));
-        let vis = rays.begin(t);
-        let mut g = 0.0;
         let dist = region_distance(&fk, &ek.region, &fl, &el.region);
         let parallel = fk.normal.dot(fl.normal) < -0.999;
-        for (x, w) in self.receiver_points(&fk, &ek.region, dist, parallel) {
-            g += w * self.point_to_element_with(
+        let unocc =
+            |x: DVec3| self.unoccluded_factor(x, fk.normal, ek.patch, &fl, &el.region, el.patch);
+        let g0: f64 = self
+            .receiver_points(&fk, &ek.region, dist, parallel)
+            .into_iter()
+            .map(|(x, w)| w * unocc(x))
+            .sum();
+        if g0 <= 0.0 {
+            return 0.0;
+        }
+        let vis = rays.begin(t);
+        let (mut num, mut den) = (0.0, 0.0);
+        for x in self.visibility_points(&fk, ek.patch, &ek.region) {
+            let f = unocc(x);
+            if f <= 0.0 {
+                continue;
+            }
+            den += f;
+            num += f * self.visible_fraction(
                 x,
                 fk.normal,
                 ek.patch,
@@ -1034,6 +1153,26 @@ impl Transport {
                 &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
             );
         }
+        let g = if den > 0.0 {
+            g0 * num / den
+        } else {
+            // No visibility point sees the emitter (a sliver of it above the receiver's
+            // horizon): fall back to the Gauss points with their own verdicts.
+            self.receiver_points(&fk, &ek.region, dist, parallel)
+                .into_iter()
+                .map(|(x, w)| {
+                    w * self.point_to_element_with(
+                        x,
+                        fk.normal,
+                        ek.patch,
+                        &fl,
+                        &el.region,
+                        el.patch,
+                        &mut |a, b, ends| rays.visible(vis.as_deref(), a, b, ends),
+                    )
+                })
+                .sum()
+        };
         rays.end();
         g
     }
@@ -1836,4 +1975,12 @@ impl Transport {
             emit_weights: emit_w,
         }
     }
+}
+
+/// SplitMix64: a fixed, fast 64-bit mix for deterministic jitter.
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }

@@ -136,6 +136,54 @@ fn energy_balance_in_a_closed_scene() {
     }
 }
 
+/// The Cornell box closed by a front wall (light reflectance 0.05 so that its faces count):
+/// absorbed power matches emitted power within ε, as in the closed room above. This scene has
+/// what that room lacks: an emitter lighting surfaces unevenly (a small light under the
+/// ceiling) and occluders (two boxes), so the reflected radiance of every emitter element is
+/// brightest where it faces the receivers most, and coarse links that take an emitter's mean
+/// radiance underestimate what they carry. Before the oracle charged that bias against a
+/// receiver's whole budget (`Solver::verdict`), 16–19 % of the power went missing here at any
+/// ε from 0.2 to 0.02 (and 8 % at ε = 0.005).
+#[test]
+fn closed_cornell_box_balances_power() {
+    let mut scene = scenes::cornell(1);
+    scene.add_object(
+        "front",
+        quad_mesh([
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 0.0, 1.0],
+            [1.0, 0.0, 0.0],
+        ]),
+        [0.73; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    for o in &mut scene.objects {
+        if o.name == "light" {
+            o.reflectance = vec![[0.05; 3]];
+        }
+    }
+    for threshold in [0.1, 0.05] {
+        let sol = run(
+            &scene,
+            &Settings {
+                threshold,
+                ..Settings::default()
+            },
+        );
+        let (emitted, absorbed) = sol.energy(0);
+        let worst = (0..3)
+            .map(|ch| ((absorbed[ch] - emitted[ch]) / emitted[ch]).abs())
+            .fold(0.0, f64::max);
+        eprintln!("closed Cornell, threshold {threshold}: power imbalance {worst:.3}");
+        assert!(
+            worst < threshold,
+            "threshold {threshold}: absorbed {absorbed:?} vs emitted {emitted:?}"
+        );
+    }
+}
+
 /// A_k|T_k| I_kl = A_l|T_l| I_lkᵀ for nested intervals and a moving emitter (theory §1.7).
 #[test]
 fn reciprocity_of_interaction_matrices() {
