@@ -94,6 +94,11 @@ pub struct BenchArgs {
     /// Diagnostics: solve every run (and the reference) with lazy clustering off.
     #[arg(long)]
     pub no_clustering: bool,
+    /// Sample the grid by final gather (`Solution::gathered_at`: every link of a point's leaf
+    /// and its ancestors evaluated at the point) instead of the leaf's value; the gather's time
+    /// is added to each run's time.
+    #[arg(long)]
+    pub final_gather: bool,
 }
 
 /// Reference method.
@@ -269,12 +274,19 @@ static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
 
 /// `--no-clustering`: whether every solve uses lazy clustering.
 static CLUSTERING: Mutex<bool> = Mutex::new(true);
+/// `--final-gather` for every solve of this call.
+static FINAL_GATHER: Mutex<bool> = Mutex::new(false);
+/// Seconds spent in final gathers since the last solve started (added to that run's time).
+static GATHER_SECONDS: Mutex<f64> = Mutex::new(0.0);
 
 /// Run `sthr bench`.
 ///
 /// # Errors
 /// Bad arguments, a failed or cancelled solve, files that cannot be written.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Ok(mut g) = FINAL_GATHER.lock() {
+        *g = args.final_gather;
+    }
     if let Ok(mut g) = CLUSTERING.lock() {
         *g = !args.no_clustering;
     }
@@ -684,7 +696,12 @@ fn report_row(r: &Row, metric: &str) {
 /// wall time in seconds. Peak memory is measured per run by resetting the process's VmHWM.
 fn run_solve(scene: &Scene, cfg: &Config, threads: usize) -> Result<(Solution, f64)> {
     let clustering = CLUSTERING.lock().map_or(true, |g| *g);
+    let final_gather = FINAL_GATHER.lock().is_ok_and(|g| *g);
+    if let Ok(mut g) = GATHER_SECONDS.lock() {
+        *g = 0.0;
+    }
     let settings = Settings {
+        final_gather,
         method: cfg.method,
         order: cfg.order,
         threshold: cfg.threshold,
@@ -746,6 +763,7 @@ fn measure(
     let s = sol.stats();
     let frames = sol.frames().count;
     let grid = sample_grid(sol, points, frames);
+    let time_s = time_s + GATHER_SECONDS.lock().map_or(0.0, |g| *g);
     let g = grid_errors(&grid, ref_grid, weights, frames);
     let corner = match ref_corners {
         Some(rc) => {
@@ -879,12 +897,27 @@ fn grid_points(
 }
 
 /// Radiance at every point and frame: frames × points × RGB (unclamped, unsmoothed leaf values).
+/// Grid samples, frames × points × RGB: the leaf values, or with `--final-gather` the final
+/// gather at each point (timed into GATHER_SECONDS).
 fn sample_grid(sol: &Solution, points: &[Point], frames: usize) -> Vec<f32> {
+    let start = Instant::now();
+    let mut gathered = false;
     let mut out = Vec::with_capacity(frames * points.len() * 3);
     for f in 0..frames {
         for p in points {
-            let v = sol.radiance_at(p.object, p.face, p.uv, f);
+            let v = match sol.gathered_at(p.object, p.face, p.uv, f) {
+                Some(v) => {
+                    gathered = true;
+                    v
+                }
+                None => sol.radiance_at(p.object, p.face, p.uv, f),
+            };
             out.extend(v.iter().map(|&x| x as f32));
+        }
+    }
+    if gathered {
+        if let Ok(mut g) = GATHER_SECONDS.lock() {
+            *g += start.elapsed().as_secs_f64();
         }
     }
     out

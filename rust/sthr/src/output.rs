@@ -21,6 +21,23 @@ pub struct Part {
     pub transport: Transport,
     /// Elements and their radiance.
     pub hierarchy: Hierarchy,
+    /// With `Settings::final_gather`: the element and light links between faces, sorted by
+    /// receiver (empty otherwise).
+    pub gather_links: Vec<GatherLink>,
+    /// Whether the links were kept (`Settings::final_gather`).
+    pub final_gather: bool,
+}
+
+/// A link kept for the final gather: its receiver, its source and the value it gathered over
+/// the receiver (time coefficients per channel, I_kl·B_l or a light's vector).
+#[derive(Debug, Clone)]
+pub struct GatherLink {
+    /// Receiver element.
+    pub receiver: crate::hierarchy::ElemId,
+    /// Emitter element or light.
+    pub source: crate::solve::Source,
+    /// Gathered value over the receiver.
+    pub value: Rgb,
 }
 
 /// Per-object output.
@@ -99,6 +116,82 @@ impl Solution {
             part.transport.clock.duration,
         );
         part.transport.eval(h, leaf, t)
+    }
+
+    /// Radiance at a point by final gather: the leaf's radiance with every link of the leaf and
+    /// of its ancestors re-evaluated at the point x itself,
+    ///
+    /// B(x, t) = B_leaf(t) + ρ Σ_links [B_l(t) F(x → P_l, t) V − Σ_i λ_i Φ_i(t)]
+    ///
+    /// (for a light link, its gathered value at x with one shadow ray in place of
+    /// B_l F V), where λ is what the link gathered over its receiver: the piecewise-constant
+    /// element mean is replaced by the point value of the same links, so shadow and light edges
+    /// inside a leaf are resolved where the output is sampled (seed §4 outputs at points; the
+    /// classic final gather of a radiosity solution). Links with a cluster at either end keep
+    /// their mean. `None` unless the solve kept its links (`Settings::final_gather`).
+    #[must_use]
+    pub fn gathered_at(
+        &self,
+        object: usize,
+        face: usize,
+        uv: [f64; 2],
+        frame: usize,
+    ) -> Option<[f64; 3]> {
+        let &patch = self.patch_of.get(object).and_then(|v| v.get(face))?;
+        if patch == u32::MAX || frame >= self.frames.count {
+            return Some([0.0; 3]);
+        }
+        let part = self.part_for(frame);
+        if !part.final_gather {
+            return None;
+        }
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let t = self.frames.time(frame);
+        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
+        let mut b = tr.eval(h, leaf, t);
+        let placed = tr.place(patch, t);
+        let (x, n) = (placed.point(uv), placed.normal);
+        let rho = tr.patches[patch as usize].rho;
+        let vis = crate::visibility::Visibility::at(&tr.visibility, t);
+        let inside = |iv| {
+            let (a, z) = tr.clock.bounds(iv);
+            tr.clock.fixed.is_some() || (a..=z).contains(&t)
+        };
+        let mut id = leaf;
+        loop {
+            let s = tr.clock.s(h.get(id).interval, t);
+            let lo = part.gather_links.partition_point(|g| g.receiver < id);
+            for g in part.gather_links[lo..]
+                .iter()
+                .take_while(|g| g.receiver == id)
+            {
+                let point = match g.source {
+                    crate::solve::Source::Element(e) => {
+                        if inside(h.get(e).interval) {
+                            let f = tr.point_from_element(h, patch, x, n, e, t, &*vis);
+                            tr.eval(h, e, t).map(|v| v * f)
+                        } else {
+                            [0.0; 3]
+                        }
+                    }
+                    crate::solve::Source::Light(li) => {
+                        tr.point_from_light(li as usize, patch, x, n, t, &*vis)
+                    }
+                };
+                for ch in 0..3 {
+                    let mean: f64 = (0..tr.order)
+                        .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
+                        .sum();
+                    b[ch] += rho[ch] * (point[ch] - mean);
+                }
+            }
+            let parent = h.get(id).parent;
+            if parent == u32::MAX {
+                break;
+            }
+            id = parent;
+        }
+        Some(b)
     }
 
     /// Time coefficients (per channel, L of them) of the root element of (object, face): the

@@ -63,6 +63,11 @@ pub struct Settings {
     /// Skip shadow rays that no geometry can block, found by shaft culling (DESIGN.md §5); the
     /// results are identical either way. Only turned off to measure what it saves.
     pub shaft_culling: bool,
+    /// Keep the element and light links after the solve so that radiance can be evaluated at
+    /// output points by a final gather ([`crate::Solution::gathered_at`]): every link of a
+    /// point's leaf and of its ancestors is evaluated at the point itself instead of over the
+    /// element. Costs the links' memory (≈ 90 bytes each) until the solution is dropped.
+    pub final_gather: bool,
 }
 
 impl Default for Settings {
@@ -86,6 +91,7 @@ impl Default for Settings {
             clustering_min_faces: 1000,
             skip_constant_kernels: true,
             shaft_culling: true,
+            final_gather: false,
         }
     }
 }

@@ -18,7 +18,7 @@ use crate::cluster::{is_cluster, Clusters};
 use crate::error::{Error, Result};
 use crate::hierarchy::{Children, ElemId, Element, Hierarchy, Rgb, ZERO};
 use crate::oracle::{decide, element_errors, Verdict};
-use crate::output::{Part, Solution};
+use crate::output::{GatherLink, Part, Solution};
 use crate::progress::Progress;
 use crate::scene::Scene;
 use crate::settings::{Method, Settings};
@@ -276,10 +276,17 @@ fn solve_clock(
     };
     s.run(frame_of)?;
     let stats = s.finish_stats();
+    let gather_links = if settings.final_gather {
+        s.gather_links()
+    } else {
+        Vec::new()
+    };
     Ok((
         Part {
             transport: s.tr,
             hierarchy: s.h,
+            gather_links,
+            final_gather: settings.final_gather,
         },
         stats,
     ))
@@ -1102,6 +1109,26 @@ impl Solver<'_> {
         }
         self.clusters.update(&self.h);
         delta
+    }
+
+    /// The links a final gather re-evaluates at points: element and light links between faces
+    /// (not clusters), with their gathered value over the receiver, sorted by receiver.
+    fn gather_links(&self) -> Vec<GatherLink> {
+        let mut out: Vec<GatherLink> = self
+            .links
+            .iter()
+            .filter(|l| {
+                !is_cluster(l.receiver) && !matches!(l.source, Source::Element(e) if is_cluster(e))
+            })
+            .map(|l| GatherLink {
+                receiver: l.receiver,
+                source: l.source,
+                value: self.link_value(l),
+            })
+            .collect();
+        // Stable: links of one receiver keep their order, so sums are deterministic.
+        out.sort_by_key(|g| g.receiver);
+        out
     }
 
     fn finish_stats(&mut self) -> Stats {

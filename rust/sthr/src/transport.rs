@@ -1298,6 +1298,41 @@ impl Transport {
         }
     }
 
+    /// Final gather (seed §4: output at points): the form factor from point x (normal n) of
+    /// receiving patch `recv_patch` to element `l` at time t, F(x → P_l) · V(x), with every
+    /// object as a possible occluder (`vis`, a snapshot of the scene at t).
+    #[must_use]
+    pub fn point_from_element(
+        &self,
+        h: &Hierarchy,
+        recv_patch: u32,
+        x: DVec3,
+        n: DVec3,
+        l: ElemId,
+        t: f64,
+        vis: &dyn VisibilityAt,
+    ) -> f64 {
+        let el = h.get(l);
+        let fl = self.place(el.patch, t);
+        self.point_to_element(x, n, recv_patch, &fl, &el.region, el.patch, vis)
+    }
+
+    /// Final gather: light `li`'s gathered value (irradiance over π, per channel) at point x
+    /// (normal n) of patch `recv_patch` at time t, with its shadow ray tested against `vis`.
+    #[must_use]
+    pub fn point_from_light(
+        &self,
+        li: usize,
+        recv_patch: u32,
+        x: DVec3,
+        n: DVec3,
+        t: f64,
+        vis: &dyn VisibilityAt,
+    ) -> [f64; 3] {
+        let p = &self.patches[recv_patch as usize];
+        self.light_at(li, x, n, t, (p.object, p.face), p.two_sided, Some(vis))
+    }
+
     /// Direct gathered value from light `li` at x (normal n) and time t, with visibility.
     fn light_at(
         &self,
