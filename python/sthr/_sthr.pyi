@@ -34,6 +34,7 @@ class _SettingsDict(TypedDict):
     clustering_min_faces: int
     skip_constant_kernels: bool
     shaft_culling: bool
+    final_gather: bool
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -158,6 +159,7 @@ class Settings:
     clustering_min_faces: int
     skip_constant_kernels: bool
     shaft_culling: bool
+    final_gather: bool
 
     def __init__(
         self,
@@ -180,6 +182,7 @@ class Settings:
         clustering_min_faces: int = ...,
         skip_constant_kernels: bool = ...,
         shaft_culling: bool = ...,
+        final_gather: bool = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

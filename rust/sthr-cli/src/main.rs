@@ -120,6 +120,10 @@ struct SolveArgs {
     /// Turn off shaft culling of shadow rays (to measure what it saves).
     #[arg(long)]
     no_shaft_culling: bool,
+    /// Write corner radiance by final gather: every link of a corner's leaf and its ancestors
+    /// is evaluated at the corner (sharp shadow and light edges; slower, keeps the links)
+    #[arg(long)]
+    final_gather: bool,
 }
 
 fn load(arg: &SceneArg) -> Result<(Scene, String)> {
@@ -241,6 +245,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     }
     settings.skip_constant_kernels = !args.no_skip_constant;
     settings.shaft_culling = !args.no_shaft_culling;
+    settings.final_gather = args.final_gather;
 
     let progress = Arc::new(Progress::new());
     {

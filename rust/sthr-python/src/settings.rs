@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 18] = [
+pub(crate) const FIELDS: [&str; 19] = [
     "method",
     "order",
     "threshold",
@@ -27,6 +27,7 @@ pub(crate) const FIELDS: [&str; 18] = [
     "clustering_min_faces",
     "skip_constant_kernels",
     "shaft_culling",
+    "final_gather",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -139,6 +140,11 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
             s.shaft_culling = value
                 .extract::<bool>()
                 .map_err(|_| PyTypeError::new_err("setting 'shaft_culling' must be a bool"))?
+        }
+        "final_gather" => {
+            s.final_gather = value
+                .extract::<bool>()
+                .map_err(|_| PyTypeError::new_err("setting 'final_gather' must be a bool"))?
         }
         "clustering" => {
             s.clustering = value
@@ -409,6 +415,17 @@ impl PySettings {
     #[setter]
     fn set_shaft_culling(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "shaft_culling", v)
+    }
+
+    /// Corner radiance by final gather at each corner (point values with sharp shadow and light
+    /// edges, like a Cycles vertex bake; slower, keeps the links; default off).
+    #[getter]
+    fn final_gather(&self) -> bool {
+        self.inner.final_gather
+    }
+    #[setter]
+    fn set_final_gather(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "final_gather", v)
     }
 
     /// Lazy clustering (seed §3.3, §3.5; default on).

@@ -375,7 +375,22 @@ impl Solution {
                                 t,
                                 part.transport.clock.duration,
                             );
-                            (part.transport.eval(h, leaf, t), h.get(leaf).area)
+                            let area = h.get(leaf).area;
+                            if part.final_gather {
+                                // A point 1 % of the way in from the corner: at the corner
+                                // itself shadow rays graze the neighbouring faces.
+                                let c = if mesh.face_sizes[f] == 3 {
+                                    [1.0 / 3.0; 2]
+                                } else {
+                                    [0.5; 2]
+                                };
+                                let inner =
+                                    [uv[0] + 0.01 * (c[0] - uv[0]), uv[1] + 0.01 * (c[1] - uv[1])];
+                                if let Some(v) = this.gathered_at(oi, f, inner, frame) {
+                                    return (v, area);
+                                }
+                            }
+                            (part.transport.eval(h, leaf, t), area)
                         })
                         .collect();
                     let mut out = Vec::with_capacity(slots.len() * 3);
