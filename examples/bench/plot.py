@@ -115,11 +115,14 @@ def main():
 
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(9, 3.6), dpi=90)
     for k, runs in curves.items():
-        color, marker = STYLE.get(k, ("tab:purple", "D"))
+        # "<method>+fg" (a final-gather run renamed): the method's colour, dashed, open markers.
+        base, fg = k.split("+")[0], "+fg" in k
+        color, marker = STYLE.get(base, ("tab:purple", "D"))
         pts = sorted(((num(r, "time_s"), num(r, args.metric), num(r, "flicker_mean")) for r in runs))
         ts, es, fs = zip(*pts)
-        ax.loglog(ts, es, marker=marker, color=color, label=k)
-        ax2.loglog(es, fs, marker=marker, color=color, linestyle="none", label=k)
+        face = "white" if fg else color
+        ax.loglog(ts, es, marker=marker, color=color, label=k, ls="--" if fg else "-", mfc=face)
+        ax2.loglog(es, fs, marker=marker, color=color, linestyle="none", label=k, mfc=face)
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel(args.metric.replace("_", " "))
     ax.grid(True, which="both", alpha=0.3)
@@ -154,7 +157,7 @@ def main():
             rs = sorted(rs, key=lambda r: int(r["frame"]))
             t = [float(r["time_s"]) for r in rs]
             y = [(float(r["r"]) + float(r["g"]) + float(r["b"])) / 3 for r in rs]
-            color, _ = STYLE.get(key, ("tab:purple", "D"))
+            color, _ = STYLE.get(key.split("+")[0], ("tab:purple", "D"))
             if key.startswith("reference") or key.startswith("cycles_ref"):
                 color = "grey"
             lab = f"{m} ε={th}" if not m.startswith("cycles") else f"{m}"
