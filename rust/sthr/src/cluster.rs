@@ -52,6 +52,25 @@ pub struct Cluster {
     pub b_max: f64,
     /// Largest reflectance of a member.
     pub rho_max: f64,
+    /// The members grouped by rigid motion (see [`MotionGroup`]).
+    pub groups: Vec<MotionGroup>,
+}
+
+/// The members of a cluster that share one rigid motion.
+///
+/// A cluster transfer needs every member's centroid x̄ᵢ(t) and normal nᵢ(t) at each time node
+/// (seed §3.3, §3.5). They depend on t only through the motion M(t), so [`Transport::cluster_frames`]
+/// evaluates M(t) once per group instead of once per member; a static group's
+/// frames do not depend on t at all and are kept here, computed once when the cluster is built.
+#[derive(Debug, Clone)]
+pub struct MotionGroup {
+    /// Index of the motion in [`Transport::motions`].
+    pub motion: u32,
+    /// Positions (in [`Cluster::members`]) of the members with this motion, increasing.
+    pub members: Vec<u32>,
+    /// For a static motion: each member's world centroid and unit normal, as
+    /// [`Transport::centroid_at`] gives them at any time (the same values, bit for bit).
+    pub fixed: Option<Vec<(DVec3, DVec3)>>,
 }
 
 /// All clusters of a solve.
@@ -86,6 +105,30 @@ impl Clusters {
                 .copied()
                 .fold(rho_max, f64::max);
         }
+        let mut groups: Vec<MotionGroup> = Vec::new();
+        for (i, &m) in members.iter().enumerate() {
+            let motion = tr.patches[h.get(m).patch as usize].motion;
+            let i = i as u32;
+            match groups.iter_mut().find(|g| g.motion == motion) {
+                Some(g) => g.members.push(i),
+                None => groups.push(MotionGroup {
+                    motion,
+                    members: vec![i],
+                    fixed: None,
+                }),
+            }
+        }
+        let t = tr.clock.mid(Interval::ROOT);
+        for g in &mut groups {
+            if tr.motions[g.motion as usize].is_static() {
+                g.fixed = Some(
+                    g.members
+                        .iter()
+                        .map(|&i| tr.centroid_at(h, members[i as usize], t))
+                        .collect(),
+                );
+            }
+        }
         let mut c = Cluster {
             members,
             children: None,
@@ -95,6 +138,7 @@ impl Clusters {
             b: ZERO,
             b_max: 0.0,
             rho_max,
+            groups,
         };
         c.refresh(h);
         self.nodes.push(c);

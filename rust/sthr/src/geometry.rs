@@ -59,9 +59,17 @@ impl Region {
     /// Corners of the region in face parameters (3 or 4, counter-clockwise like the face).
     #[must_use]
     pub fn corners(&self) -> Vec<[f64; 2]> {
+        let (c, n) = self.corner_array();
+        c[..n].to_vec()
+    }
+
+    /// Corners of the region in face parameters without allocating: the array and how many of
+    /// its entries are used (3 or 4), in the order of [`Region::corners`].
+    #[must_use]
+    pub fn corner_array(&self) -> ([[f64; 2]; 4], usize) {
         match *self {
-            Region::Tri(c) => c.to_vec(),
-            Region::Quad { u0, u1, v0, v1 } => vec![[u0, v0], [u1, v0], [u1, v1], [u0, v1]],
+            Region::Tri(c) => ([c[0], c[1], c[2], [0.0, 0.0]], 3),
+            Region::Quad { u0, u1, v0, v1 } => ([[u0, v0], [u1, v0], [u1, v1], [u0, v1]], 4),
         }
     }
 
@@ -219,11 +227,19 @@ impl PlacedFace {
     #[must_use]
     pub fn polygon(&self, region: &Region) -> ([DVec3; 4], usize) {
         let mut out = [DVec3::ZERO; 4];
-        let c = region.corners();
-        for (i, uv) in c.iter().enumerate() {
-            out[i] = self.point(*uv);
+        let (c, n) = region.corner_array();
+        for (o, uv) in out.iter_mut().zip(&c[..n]) {
+            *o = self.point(*uv);
         }
-        (out, c.len())
+        (out, n)
+    }
+
+    /// Corner mean of a region's world polygon, x̄ = (1/n) Σᵢ pᵢ (the point that cluster
+    /// transfers use for a member face, seed §3.5).
+    #[must_use]
+    pub fn centroid(&self, region: &Region) -> DVec3 {
+        let (p, n) = self.polygon(region);
+        p[..n].iter().copied().sum::<DVec3>() / n as f64
     }
 
     /// World area of a region.

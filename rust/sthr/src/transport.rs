@@ -1446,75 +1446,155 @@ pub struct ClusterTransfer {
     pub emit_weights: Vec<f32>,
 }
 
+/// One end's geometry at one time node of a cluster transfer: everything but visibility.
+///
+/// When every member of both ends is static it is the same at every node (a static member is
+/// placed by one fixed affine map, so its centroid and normal are the same numbers at any t):
+/// [`Transport::cluster_transfer`] then computes it once and casts only the shadow rays per node.
+struct NodeGeom {
+    /// The emitter's centre: area-weighted mean of the member centroids, c = Σ A_j x̄_j / Σ A_j.
+    c_emit: DVec3,
+    /// Receiver sample points: (point, normal, patch, weight).
+    pts: Vec<(DVec3, DVec3, u32, f64)>,
+    /// Per receiver point: the emitter's geometric factors (see [`PointGeom`]).
+    per_pt: Vec<PointGeom>,
+    /// For a cluster emitter: its member centroids (the shadow-ray targets).
+    emit_at: Vec<DVec3>,
+    /// For a face emitter: its placement.
+    face: Option<PlacedFace>,
+    /// For a cluster receiver: each member's irradiance factor E_i without visibility.
+    e_i: Vec<f64>,
+}
+
+/// Geometric factors from the emitter at one receiver point x with normal n.
+struct PointGeom {
+    /// For a cluster emitter: g_j = A_j cosθ_x cosθ_j / (π r_j²) per member j (empty for a face).
+    geos: Vec<f64>,
+    /// Σ_j g_j for a cluster emitter; the point-to-polygon factor F(x, n → P_l) for a face.
+    total: f64,
+    /// For a cluster emitter: the (up to 8) members with the largest g_j > 0, largest first
+    /// (ties by member position), which get the shadow rays of Ṽ.
+    top: Vec<usize>,
+}
+
 impl Transport {
-    /// Up to eight members of a cluster, evenly spread over its member list.
-    fn sampled(members: &[ElemId]) -> Vec<ElemId> {
-        let n = members.len();
+    /// Up to eight items, evenly spread over the list: items[⌊i·n/k⌋] for i < k = min(n, 8).
+    fn sampled<T: Copy>(items: &[T]) -> Vec<T> {
+        let n = items.len();
         let k = n.min(8);
-        (0..k).map(|i| members[i * n / k]).collect()
+        (0..k).map(|i| items[i * n / k]).collect()
     }
 
-    fn centroid_at(&self, h: &Hierarchy, e: ElemId, t: f64) -> (DVec3, DVec3) {
+    /// World centroid (corner mean) and unit normal of element `e` at time t.
+    pub(crate) fn centroid_at(&self, h: &Hierarchy, e: ElemId, t: f64) -> (DVec3, DVec3) {
         let el = h.get(e);
         let f = self.place(el.patch, t);
-        let (p, n) = f.polygon(&el.region);
-        (p[..n].iter().copied().sum::<DVec3>() / n as f64, f.normal)
+        (f.centroid(&el.region), f.normal)
     }
 
-    fn node_center(&self, h: &Hierarchy, cl: &crate::cluster::Clusters, id: u32, t: f64) -> DVec3 {
-        if crate::cluster::is_cluster(id) {
-            let c = cl.get(id);
-            let mut s = DVec3::ZERO;
-            let mut a = 0.0;
-            for &m in &c.members {
-                let w = h.get(m).area;
-                s += w * self.centroid_at(h, m, t).0;
-                a += w;
-            }
-            if a > 0.0 {
-                s / a
+    /// World centroid x̄ᵢ(t) and unit normal nᵢ(t) of every member of a cluster at time t, in
+    /// member order, with one motion evaluation M(t) per motion group rather than one per member
+    /// (seed §3.3: a cluster's surfaces move with their objects' rigid motions). The values are
+    /// exactly [`Transport::centroid_at`]'s: the same placement of the same corners under the
+    /// same M(t).
+    pub(crate) fn cluster_frames(
+        &self,
+        h: &Hierarchy,
+        c: &crate::cluster::Cluster,
+        t: f64,
+    ) -> Vec<(DVec3, DVec3)> {
+        let mut out = vec![(DVec3::ZERO, DVec3::ZERO); c.members.len()];
+        for g in &c.groups {
+            if let Some(fixed) = &g.fixed {
+                for (&i, f) in g.members.iter().zip(fixed) {
+                    out[i as usize] = *f;
+                }
             } else {
-                0.5 * (c.lo + c.hi)
+                let m = self.motions[g.motion as usize].at(t);
+                for &i in &g.members {
+                    let el = h.get(c.members[i as usize]);
+                    let f = self.patches[el.patch as usize].place(&m);
+                    out[i as usize] = (f.centroid(&el.region), f.normal);
+                }
             }
+        }
+        out
+    }
+
+    /// Area-weighted mean of a cluster's member centroids, c = Σ A_j x̄_j / Σ A_j (the centre of
+    /// an isotropic cluster emitter, seed §3.5), from [`Transport::cluster_frames`].
+    fn frames_center(
+        h: &Hierarchy,
+        c: &crate::cluster::Cluster,
+        frames: &[(DVec3, DVec3)],
+    ) -> DVec3 {
+        let mut s = DVec3::ZERO;
+        let mut a = 0.0;
+        for (&m, &(x, _)) in c.members.iter().zip(frames) {
+            let w = h.get(m).area;
+            s += w * x;
+            a += w;
+        }
+        if a > 0.0 {
+            s / a
         } else {
-            self.centroid_at(h, id, t).0
+            0.5 * (c.lo + c.hi)
         }
     }
 
-    /// Irradiance factor of each receiving member at time t from node `l` without visibility:
+    /// Irradiance factor of each receiving member at one time without visibility:
     /// E_i = Σ_j A_j cosθ_i cosθ_j / (π r_ij²) over the emitter's members (point-to-point between
     /// centroids; at most 64 emitter members, evenly spread and scaled by area), or the exact
-    /// point-to-polygon factor F(x_i, n_i → P_l) for a face emitter.
+    /// point-to-polygon factor F(x_i, n_i → P_l) for a face emitter. `recv` holds the receiving
+    /// members' (centroid, normal) and `emit` the emitter members' (cluster emitter), or `face`
+    /// is the emitter face's placement.
+    #[allow(clippy::too_many_arguments)]
     fn member_irradiance(
         &self,
         h: &Hierarchy,
         cl: &crate::cluster::Clusters,
-        recv: &[ElemId],
+        k: u32,
+        recv: &[(DVec3, DVec3)],
         l: u32,
-        t: f64,
+        emit: &[(DVec3, DVec3)],
+        face: Option<&PlacedFace>,
     ) -> Vec<f64> {
-        let at: Vec<(DVec3, DVec3, bool)> = recv
+        let at: Vec<(DVec3, DVec3, bool)> = cl
+            .get(k)
+            .members
             .iter()
-            .map(|&e| {
-                let (x, n) = self.centroid_at(h, e, t);
-                (x, n, self.patches[h.get(e).patch as usize].two_sided)
-            })
+            .zip(recv)
+            .map(|(&e, &(x, n))| (x, n, self.patches[h.get(e).patch as usize].two_sided))
             .collect();
-        if crate::cluster::is_cluster(l) {
+        if let Some(fl) = face {
+            let el = h.get(l);
+            let (poly, cnt) = fl.polygon(&el.region);
+            let two = self.patches[el.patch as usize].two_sided;
+            at.iter()
+                .map(|&(x, n, two_x)| {
+                    let f = point_to_polygon(x, n, &poly[..cnt], fl.normal, two);
+                    if two_x {
+                        f + point_to_polygon(x, -n, &poly[..cnt], fl.normal, two)
+                    } else {
+                        f
+                    }
+                })
+                .collect()
+        } else {
             let members = &cl.get(l).members;
             let step = members.len().div_ceil(64).max(1);
-            let picked: Vec<ElemId> = members.iter().copied().step_by(step).collect();
             let a_all: f64 = members.iter().map(|&e| h.get(e).area).sum();
-            let a_picked: f64 = picked.iter().map(|&e| h.get(e).area).sum();
+            let a_picked: f64 = members.iter().step_by(step).map(|&e| h.get(e).area).sum();
             let scale = if a_picked > 0.0 {
                 a_all / a_picked
             } else {
                 0.0
             };
-            let src: Vec<(DVec3, DVec3, f64, bool)> = picked
+            let src: Vec<(DVec3, DVec3, f64, bool)> = members
                 .iter()
-                .map(|&e| {
-                    let (y, ny) = self.centroid_at(h, e, t);
+                .zip(emit)
+                .step_by(step)
+                .map(|(&e, &(y, ny))| {
                     (
                         y,
                         ny,
@@ -1543,21 +1623,143 @@ impl Transport {
                         .sum()
                 })
                 .collect()
-        } else {
-            let el = h.get(l);
-            let fl = self.place(el.patch, t);
-            let (poly, cnt) = fl.polygon(&el.region);
-            let two = self.patches[el.patch as usize].two_sided;
-            at.iter()
-                .map(|&(x, n, two_x)| {
-                    let f = point_to_polygon(x, n, &poly[..cnt], fl.normal, two);
-                    if two_x {
-                        f + point_to_polygon(x, -n, &poly[..cnt], fl.normal, two)
-                    } else {
-                        f
-                    }
+        }
+    }
+
+    /// Everything about a cluster link at time t that does not involve visibility: the emitter's
+    /// centre, the receiver's sample points, the geometric factors from the emitter at each point
+    /// (and the members that get shadow rays), and a cluster receiver's member irradiance.
+    fn node_geom(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        l: u32,
+        t: f64,
+    ) -> NodeGeom {
+        use crate::cluster::is_cluster;
+        let fk = is_cluster(k).then(|| self.cluster_frames(h, cl.get(k), t));
+        let fl = is_cluster(l).then(|| self.cluster_frames(h, cl.get(l), t));
+        let c_emit = match &fl {
+            Some(f) => Self::frames_center(h, cl.get(l), f),
+            None => self.centroid_at(h, l, t).0,
+        };
+        let pts: Vec<(DVec3, DVec3, u32, f64)> = if let Some(fk) = &fk {
+            // Sample the members that face the emitter (the others receive nothing, and rays
+            // from them would cross their own object).
+            let recv_members = &cl.get(k).members;
+            let facing: Vec<usize> = (0..recv_members.len())
+                .filter(|&i| {
+                    let (x, n) = fk[i];
+                    self.patches[h.get(recv_members[i]).patch as usize].two_sided
+                        || n.dot(c_emit - x) > 0.0
+                })
+                .collect();
+            let s = if facing.is_empty() {
+                Self::sampled(&(0..recv_members.len()).collect::<Vec<_>>())
+            } else {
+                Self::sampled(&facing)
+            };
+            s.iter()
+                .map(|&i| {
+                    let x = fk[i].0;
+                    (
+                        x,
+                        (c_emit - x).normalize_or_zero(),
+                        h.get(recv_members[i]).patch,
+                        1.0 / s.len() as f64,
+                    )
                 })
                 .collect()
+        } else {
+            let ek = h.get(k);
+            let f = self.place(ek.patch, t);
+            self.receiver_points(&f, &ek.region, f64::INFINITY, false)
+                .into_iter()
+                .map(|(x, wt)| (x, f.normal, ek.patch, wt))
+                .collect()
+        };
+        let mut emit_at = Vec::new();
+        let mut face = None;
+        let per_pt: Vec<PointGeom> = if let Some(fl) = &fl {
+            // Oriented emission (delayed pull): each member j contributes
+            // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ.
+            let c = cl.get(l);
+            let geo_members: Vec<(DVec3, DVec3, f64, bool)> = c
+                .members
+                .iter()
+                .zip(fl)
+                .map(|(&e, &(y, ny))| {
+                    (
+                        y,
+                        ny,
+                        h.get(e).area,
+                        self.patches[h.get(e).patch as usize].two_sided,
+                    )
+                })
+                .collect();
+            emit_at = fl.iter().map(|&(y, _)| y).collect();
+            pts.iter()
+                .map(|&(x, n, _, _)| {
+                    let geos: Vec<f64> = geo_members
+                        .iter()
+                        .map(|&(y, ny, a, two)| {
+                            let d = y - x;
+                            let r2 = d.length_squared().max(1e-300);
+                            let r = r2.sqrt();
+                            let cx = (n.dot(d) / r).max(0.0);
+                            let mut cy = -ny.dot(d) / r;
+                            if two {
+                                cy = cy.abs();
+                            }
+                            a * cx * cy.max(0.0) / (std::f64::consts::PI * r2)
+                        })
+                        .collect();
+                    let total: f64 = geos.iter().sum();
+                    // The (up to 8) largest contributors: a selection, then a sort of those
+                    // few, under the strict order (g_j descending, then j).
+                    let mut top: Vec<usize> = if total <= 0.0 {
+                        Vec::new()
+                    } else {
+                        (0..geos.len()).filter(|&j| geos[j] > 0.0).collect()
+                    };
+                    let by_geo =
+                        |a: &usize, b: &usize| geos[*b].total_cmp(&geos[*a]).then(a.cmp(b));
+                    if top.len() > 8 {
+                        top.select_nth_unstable_by(7, by_geo);
+                        top.truncate(8);
+                    }
+                    top.sort_by(by_geo);
+                    PointGeom { geos, total, top }
+                })
+                .collect()
+        } else {
+            let el = h.get(l);
+            let f = self.place(el.patch, t);
+            let (poly, cnt) = f.polygon(&el.region);
+            let two = self.patches[el.patch as usize].two_sided;
+            face = Some(f);
+            pts.iter()
+                .map(|&(x, n, _, _)| PointGeom {
+                    geos: Vec::new(),
+                    total: point_to_polygon(x, n, &poly[..cnt], f.normal, two),
+                    top: Vec::new(),
+                })
+                .collect()
+        };
+        let e_i = match &fk {
+            Some(fk) => {
+                self.member_irradiance(h, cl, k, fk, l, fl.as_deref().unwrap_or(&[]), face.as_ref())
+            }
+            None => Vec::new(),
+        };
+        NodeGeom {
+            c_emit,
+            pts,
+            per_pt,
+            emit_at,
+            face,
+            e_i,
         }
     }
 
@@ -1577,12 +1779,12 @@ impl Transport {
         self.interactions.fetch_add(1, Ordering::Relaxed);
         let iv = Interval::ROOT;
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
-        let recv_members: Vec<ElemId> = if is_cluster(k) {
-            cl.get(k).members.clone()
+        let n_recv = if is_cluster(k) {
+            cl.get(k).members.len()
         } else {
-            Vec::new()
+            0
         };
-        let mut cosines = vec![0f32; recv_members.len()];
+        let mut cosines = vec![0f32; n_recv];
         let mut emit_w = vec![
             0f32;
             if is_cluster(l) {
@@ -1602,17 +1804,17 @@ impl Transport {
         }
         let mut bound: f64 = 0.0;
         // Static ends that no moving object can come between: one time node suffices.
-        let members_of = |id: u32| -> Vec<ElemId> {
+        let is_static = |e: ElemId| {
+            self.motions[self.patches[h.get(e).patch as usize].motion as usize].is_static()
+        };
+        let end_static = |id: u32| {
             if is_cluster(id) {
-                cl.get(id).members.clone()
+                cl.get(id).members.iter().all(|&e| is_static(e))
             } else {
-                vec![id]
+                is_static(id)
             }
         };
-        let (mk, ml) = (members_of(k), members_of(l));
-        let all_static = mk.iter().chain(&ml).all(|&e| {
-            self.motions[self.patches[h.get(e).patch as usize].motion as usize].is_static()
-        });
+        let all_static = end_static(k) && end_static(l);
         let node_box = |id: u32| {
             if is_cluster(id) {
                 (cl.get(id).lo, cl.get(id).hi)
@@ -1642,47 +1844,20 @@ impl Transport {
         } else {
             self.clock.nodes(iv, &self.time_rule, 4.0, 8)
         };
+        // Static ends: the geometry is the same at every node (see [`NodeGeom`]); only the
+        // shadow rays are cast again at each node, against the occluders of that time.
+        let mut fixed_geom: Option<NodeGeom> = None;
         for &(t, w) in &nodes {
             // None: nothing can block these rays; they are not cast (nor counted).
             let snapshot = self.snapshot(t, occluders);
             let clear = snapshot.is_none();
             let vis: Box<dyn VisibilityAt + '_> = snapshot.unwrap_or_else(|| Box::new(Clear));
-            let c_emit = self.node_center(h, cl, l, t);
-            // Receiver sample points: (point, normal, patch, weight).
-            let pts: Vec<(DVec3, DVec3, u32, f64)> = if is_cluster(k) {
-                // Sample the members that face the emitter (the others receive nothing, and rays
-                // from them would cross their own object).
-                let facing: Vec<ElemId> = recv_members
-                    .iter()
-                    .copied()
-                    .filter(|&e| {
-                        let (x, n) = self.centroid_at(h, e, t);
-                        self.patches[h.get(e).patch as usize].two_sided || n.dot(c_emit - x) > 0.0
-                    })
-                    .collect();
-                let s = Self::sampled(if facing.is_empty() {
-                    &recv_members
-                } else {
-                    &facing
-                });
-                s.iter()
-                    .map(|&e| {
-                        let (x, _) = self.centroid_at(h, e, t);
-                        (
-                            x,
-                            (c_emit - x).normalize_or_zero(),
-                            h.get(e).patch,
-                            1.0 / s.len() as f64,
-                        )
-                    })
-                    .collect()
+            let fresh;
+            let geom: &NodeGeom = if all_static {
+                fixed_geom.get_or_insert_with(|| self.node_geom(h, cl, k, l, t))
             } else {
-                let ek = h.get(k);
-                let f = self.place(ek.patch, t);
-                self.receiver_points(&f, &ek.region, f64::INFINITY, false)
-                    .into_iter()
-                    .map(|(x, wt)| (x, f.normal, ek.patch, wt))
-                    .collect()
+                fresh = self.node_geom(h, cl, k, l, t);
+                &fresh
             };
             let mut g = 0.0;
             // The same without visibility, for the cluster receiver's mean visibility Ṽ.
@@ -1695,85 +1870,44 @@ impl Transport {
                 // uses the members' current radiance.
                 let c = cl.get(l);
                 let radius = 0.5 * (c.hi - c.lo).length();
-                let geo_members: Vec<(DVec3, DVec3, f64, bool)> = c
-                    .members
-                    .iter()
-                    .map(|&e| {
-                        let (y, ny) = self.centroid_at(h, e, t);
-                        (
-                            y,
-                            ny,
-                            h.get(e).area,
-                            self.patches[h.get(e).patch as usize].two_sided,
-                        )
-                    })
-                    .collect();
-                for &(x, n, rp, wt) in &pts {
-                    if (c_emit - x).length_squared() <= radius * radius {
+                for (&(x, _, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
+                    if (geom.c_emit - x).length_squared() <= radius * radius {
                         bound = f64::INFINITY;
                     }
-                    let geos: Vec<f64> = geo_members
-                        .iter()
-                        .map(|&(y, ny, a, two)| {
-                            let d = y - x;
-                            let r2 = d.length_squared().max(1e-300);
-                            let r = r2.sqrt();
-                            let cx = (n.dot(d) / r).max(0.0);
-                            let mut cy = -ny.dot(d) / r;
-                            if two {
-                                cy = cy.abs();
-                            }
-                            a * cx * cy.max(0.0) / (std::f64::consts::PI * r2)
-                        })
-                        .collect();
-                    let total: f64 = geos.iter().sum();
-                    if total <= 0.0 {
+                    if pg.total <= 0.0 {
                         continue;
                     }
                     // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
                     // weighted by their contribution.
-                    let mut order_idx: Vec<usize> =
-                        (0..geos.len()).filter(|&j| geos[j] > 0.0).collect();
-                    order_idx.sort_by(|&a, &b| geos[b].total_cmp(&geos[a]).then(a.cmp(&b)));
-                    order_idx.truncate(8);
                     let rpatch = &self.patches[rp as usize];
                     let (mut seen, mut wsum) = (0.0, 0.0);
-                    for &j in &order_idx {
+                    for &j in &pg.top {
                         let e = c.members[j];
                         let ep = &self.patches[h.get(e).patch as usize];
                         if vis.visible(
                             x,
-                            geo_members[j].0,
+                            geom.emit_at[j],
                             [(rpatch.object, rpatch.face), (ep.object, ep.face)],
                         ) {
-                            seen += geos[j];
+                            seen += pg.geos[j];
                         }
-                        wsum += geos[j];
+                        wsum += pg.geos[j];
                     }
                     if !clear {
-                        self.rays
-                            .fetch_add(order_idx.len() as u64, Ordering::Relaxed);
+                        self.rays.fetch_add(pg.top.len() as u64, Ordering::Relaxed);
                     }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
-                    for (j, geo) in geos.iter().enumerate() {
-                        node_w[j] += wt * geo * v;
+                    for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
+                        *nw += wt * geo * v;
                     }
-                    bound = bound.max(total);
-                    g += wt * total * v;
-                    g_open += wt * total;
+                    bound = bound.max(pg.total);
+                    g += wt * pg.total * v;
+                    g_open += wt * pg.total;
                 }
-            } else {
+            } else if let Some(fl) = &geom.face {
                 let el = h.get(l);
-                let fl = self.place(el.patch, t);
-                for &(x, n, rp, wt) in &pts {
-                    let (poly, cnt) = fl.polygon(&el.region);
-                    let geo = point_to_polygon(
-                        x,
-                        n,
-                        &poly[..cnt],
-                        fl.normal,
-                        self.patches[el.patch as usize].two_sided,
-                    );
+                for (&(x, n, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
+                    let geo = pg.total;
                     bound = bound.max(geo);
                     g_open += wt * geo;
                     if geo > 0.0 {
@@ -1782,7 +1916,7 @@ impl Transport {
                                 x,
                                 n,
                                 rp,
-                                &fl,
+                                fl,
                                 &el.region,
                                 el.patch,
                                 vis.as_ref(),
@@ -1798,9 +1932,9 @@ impl Transport {
                     *ew += (w * nw) as f32;
                 }
             } else {
-                let e_i = self.member_irradiance(h, cl, &recv_members, l, t);
+                let e_i = &geom.e_i;
                 let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
-                for (c, e) in cosines.iter_mut().zip(&e_i) {
+                for (c, e) in cosines.iter_mut().zip(e_i) {
                     if mean > 0.0 {
                         *c += (w * e / mean) as f32;
                     }
