@@ -1446,6 +1446,97 @@ pub struct ClusterTransfer {
     pub emit_weights: Vec<f32>,
 }
 
+/// Cluster members (centroid, normal, area, two-sidedness) in structure-of-arrays form, so that
+/// the point-to-point kernels over many members vectorise. Each value is computed with the same
+/// operations in the same order as the scalar form g = A cosθ_x cosθ_y / (π r²) (with
+/// d = y − x, r² = max(d·d, 10⁻³⁰⁰), cosθ_x = n_x·d / r, cosθ_y = −n_y·d / r), so the results are
+/// the same numbers.
+struct Members {
+    x: [Vec<f64>; 3],
+    n: [Vec<f64>; 3],
+    area: Vec<f64>,
+    two_sided: Vec<bool>,
+}
+
+impl Members {
+    fn new(items: impl ExactSizeIterator<Item = (DVec3, DVec3, f64, bool)>) -> Self {
+        let len = items.len();
+        let v = || Vec::with_capacity(len);
+        let mut m = Members {
+            x: [v(), v(), v()],
+            n: [v(), v(), v()],
+            area: v(),
+            two_sided: Vec::with_capacity(len),
+        };
+        for (x, n, a, two) in items {
+            for c in 0..3 {
+                m.x[c].push(x[c]);
+                m.n[c].push(n[c]);
+            }
+            m.area.push(a);
+            m.two_sided.push(two);
+        }
+        m
+    }
+
+    /// g_j = A_j max(cosθ_x, 0) max(cosθ_j, 0) / (π r_j²) from each member j (the emitters) to a
+    /// receiver point x with normal n; cosθ_j is taken as |cosθ_j| for a two-sided member.
+    #[inline(never)]
+    fn factors_to(&self, x: DVec3, n: DVec3) -> Vec<f64> {
+        let [yx, yy, yz] = &self.x;
+        let [nx, ny, nz] = &self.n;
+        let len = self.area.len();
+        let mut out = vec![0.0; len];
+        for j in 0..len {
+            let (dx, dy, dz) = (yx[j] - x.x, yy[j] - x.y, yz[j] - x.z);
+            let r2 = (dx * dx + dy * dy + dz * dz).max(1e-300);
+            let r = r2.sqrt();
+            let cx = ((n.x * dx + n.y * dy + n.z * dz) / r).max(0.0);
+            let cy = -(nx[j] * dx + ny[j] * dy + nz[j] * dz) / r;
+            let cy = if self.two_sided[j] { cy.abs() } else { cy };
+            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2);
+        }
+        out
+    }
+
+    /// E_i = Σ_j A_j max(cosθ_i, 0) max(cosθ_j, 0) / (π r_ij²) at each member i (the receivers)
+    /// from the emitters `src` (centroid, normal, area, two-sided), summed over j in order;
+    /// cosines of two-sided members on either end are taken in absolute value. The loop over
+    /// receivers is innermost (in blocks that stay in cache), so that it vectorises while each
+    /// receiver's sum keeps its order.
+    #[inline(never)]
+    fn irradiance_from(&self, src: &[(DVec3, DVec3, f64, bool)]) -> Vec<f64> {
+        const BLOCK: usize = 512;
+        let [px, py, pz] = &self.x;
+        let [qx, qy, qz] = &self.n;
+        let len = self.area.len();
+        // −0.0 is the neutral element that f64's iterator sum starts from.
+        let mut out = vec![-0.0; len];
+        let mut lo = 0;
+        while lo < len {
+            let hi = (lo + BLOCK).min(len);
+            let acc = &mut out[lo..hi];
+            let (px, py, pz) = (&px[lo..hi], &py[lo..hi], &pz[lo..hi]);
+            let (qx, qy, qz) = (&qx[lo..hi], &qy[lo..hi], &qz[lo..hi]);
+            let two_x = &self.two_sided[lo..hi];
+            for &(y, ny, a, two_y) in src {
+                for i in 0..acc.len() {
+                    let (dx, dy, dz) = (y.x - px[i], y.y - py[i], y.z - pz[i]);
+                    let r2 = (dx * dx + dy * dy + dz * dz).max(1e-300);
+                    let r = r2.sqrt();
+                    let cx = (qx[i] * dx + qy[i] * dy + qz[i] * dz) / r;
+                    let cy = -(ny.x * dx + ny.y * dy + ny.z * dz) / r;
+                    let cx = if two_x[i] { cx.abs() } else { cx };
+                    let cy = if two_y { cy.abs() } else { cy };
+                    acc[i] += a * cx.max(0.0) * cy.max(0.0) / (std::f64::consts::PI * r2);
+                }
+            }
+            lo = hi;
+        }
+        out
+    }
+}
+
 /// One end's geometry at one time node of a cluster transfer: everything but visibility.
 ///
 /// When every member of both ends is static it is the same at every node (a static member is
@@ -1603,26 +1694,8 @@ impl Transport {
                     )
                 })
                 .collect();
-            at.iter()
-                .map(|&(x, n, two_x)| {
-                    src.iter()
-                        .map(|&(y, ny, a, two_y)| {
-                            let d = y - x;
-                            let r2 = d.length_squared().max(1e-300);
-                            let r = r2.sqrt();
-                            let mut cx = n.dot(d) / r;
-                            let mut cy = -ny.dot(d) / r;
-                            if two_x {
-                                cx = cx.abs();
-                            }
-                            if two_y {
-                                cy = cy.abs();
-                            }
-                            a * cx.max(0.0) * cy.max(0.0) / (std::f64::consts::PI * r2)
-                        })
-                        .sum()
-                })
-                .collect()
+            let recv = Members::new(at.iter().map(|&(x, n, two)| (x, n, 1.0, two)));
+            recv.irradiance_from(&src)
         }
     }
 
@@ -1685,51 +1758,34 @@ impl Transport {
             // Oriented emission (delayed pull): each member j contributes
             // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ.
             let c = cl.get(l);
-            let geo_members: Vec<(DVec3, DVec3, f64, bool)> = c
-                .members
-                .iter()
-                .zip(fl)
-                .map(|(&e, &(y, ny))| {
-                    (
-                        y,
-                        ny,
-                        h.get(e).area,
-                        self.patches[h.get(e).patch as usize].two_sided,
-                    )
-                })
-                .collect();
+            let geo_members = Members::new(c.members.iter().zip(fl).map(|(&e, &(y, ny))| {
+                (
+                    y,
+                    ny,
+                    h.get(e).area,
+                    self.patches[h.get(e).patch as usize].two_sided,
+                )
+            }));
             emit_at = fl.iter().map(|&(y, _)| y).collect();
             pts.iter()
                 .map(|&(x, n, _, _)| {
-                    let geos: Vec<f64> = geo_members
-                        .iter()
-                        .map(|&(y, ny, a, two)| {
-                            let d = y - x;
-                            let r2 = d.length_squared().max(1e-300);
-                            let r = r2.sqrt();
-                            let cx = (n.dot(d) / r).max(0.0);
-                            let mut cy = -ny.dot(d) / r;
-                            if two {
-                                cy = cy.abs();
-                            }
-                            a * cx * cy.max(0.0) / (std::f64::consts::PI * r2)
-                        })
-                        .collect();
+                    let geos = geo_members.factors_to(x, n);
                     let total: f64 = geos.iter().sum();
-                    // The (up to 8) largest contributors: a selection, then a sort of those
-                    // few, under the strict order (g_j descending, then j).
-                    let mut top: Vec<usize> = if total <= 0.0 {
-                        Vec::new()
-                    } else {
-                        (0..geos.len()).filter(|&j| geos[j] > 0.0).collect()
-                    };
-                    let by_geo =
-                        |a: &usize, b: &usize| geos[*b].total_cmp(&geos[*a]).then(a.cmp(b));
-                    if top.len() > 8 {
-                        top.select_nth_unstable_by(7, by_geo);
-                        top.truncate(8);
+                    // The (up to 8) largest contributors g_j > 0, largest first, under the
+                    // strict order (g_j descending, then j): kept sorted while scanning.
+                    let mut top: Vec<usize> = Vec::with_capacity(9);
+                    if total > 0.0 {
+                        let before = |a: usize, b: usize| {
+                            geos[b].total_cmp(&geos[a]).then(a.cmp(&b)).is_lt()
+                        };
+                        for (j, &gj) in geos.iter().enumerate() {
+                            if gj > 0.0 && (top.len() < 8 || before(j, top[7])) {
+                                let at = top.partition_point(|&i| before(i, j));
+                                top.insert(at, j);
+                                top.truncate(8);
+                            }
+                        }
                     }
-                    top.sort_by(by_geo);
                     PointGeom { geos, total, top }
                 })
                 .collect()
