@@ -68,6 +68,15 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         min=0.0,
         max=math.pi,
     )
+    final_gather: BoolProperty(  # type: ignore[valid-type]
+        name="Final Gather",
+        description=(
+            "Compute each vertex colour at the vertex itself from the solution's links: sharp "
+            "shadow and spot-cone edges on finely tessellated meshes, like a Cycles vertex bake. "
+            "Slower; on faces with only four corners the face's mean is not kept"
+        ),
+        default=False,
+    )
     object_source: EnumProperty(  # type: ignore[valid-type]
         name="Objects",
         description="Which objects take part in the bake",
@@ -169,6 +178,7 @@ def bake_settings(scene: bpy.types.Scene) -> BakeSettings:
         threshold=threshold_for(p.quality, p.threshold),
         smoothing_angle=p.smoothing_angle,
         threads=p.threads,
+        final_gather=p.final_gather,
         collection=collection,
     )
 

@@ -37,6 +37,7 @@ class STHR_PT_bake(bpy.types.Panel):
         sub.active = props.quality == "CUSTOM"
         sub.prop(props, "threshold")
         col.prop(props, "smoothing_angle")
+        col.prop(props, "final_gather")
 
         col = layout.column()
         col.prop(props, "object_source")

@@ -51,6 +51,7 @@ def test_panel_shows_settings_and_buttons(empty_scene):
         "quality",
         "threshold",
         "smoothing_angle",
+        "final_gather",
         "object_source",
         "collection",
         "threads",

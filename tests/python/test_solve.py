@@ -36,6 +36,14 @@ def test_closed_box_radiance(box_solution):
     np.testing.assert_allclose(rad, 2.0, rtol=RTOL)
 
 
+def test_final_gather_keeps_the_closed_box_uniform():
+    # Read by final gather, each corner sums its point form factors to the other faces, which add
+    # up to 1 inside a closed box: L = Le / (1 - rho) at every corner, as for the leaf values.
+    scene = scenes.closed_box_scene(frames=2, emission=1.0, rho=0.5)
+    sol = sthr.solve(scene, sthr.Settings(final_gather=True))
+    np.testing.assert_allclose(sol.corner_radiance(0), 2.0, rtol=RTOL)
+
+
 def test_corner_radiance_array(box_solution):
     rad = box_solution.corner_radiance(0)
     assert isinstance(rad, np.ndarray)

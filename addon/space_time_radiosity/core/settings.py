@@ -52,6 +52,8 @@ class BakeSettings:
         threshold: refinement threshold ε.
         smoothing_angle: reconstruction smoothing angle, radians.
         threads: solver threads, 0 = all cores.
+        final_gather: read each vertex colour by final gather at the corner (sharp shadow and
+            spot-cone edges inside large faces; slower, keeps the links while baking back).
         collection: name of the collection whose meshes take part, or ``None`` for every
             visible mesh object of the scene.
     """
@@ -63,6 +65,7 @@ class BakeSettings:
     threshold: float = 0.05
     smoothing_angle: float = math.radians(30.0)
     threads: int = 0
+    final_gather: bool = False
     collection: str | None = None
 
     @property
@@ -92,5 +95,6 @@ class BakeSettings:
             "threshold": self.threshold,
             "threads": self.threads,
             "smoothing_angle": self.smoothing_angle,
+            "final_gather": self.final_gather,
             "method": "space_time",
         }
