@@ -1127,11 +1127,8 @@ impl Transport {
         let parallel = fk.normal.dot(fl.normal) < -0.999;
         let unocc =
             |x: DVec3| self.unoccluded_factor(x, fk.normal, ek.patch, &fl, &el.region, el.patch);
-        let g0: f64 = self
-            .receiver_points(&fk, &ek.region, dist, parallel)
-            .into_iter()
-            .map(|(x, w)| w * unocc(x))
-            .sum();
+        let pts = self.receiver_points(&fk, &ek.region, dist, parallel);
+        let g0: f64 = pts.iter().map(|&(x, w)| w * unocc(x)).sum();
         if g0 <= 0.0 {
             return 0.0;
         }
@@ -1158,9 +1155,8 @@ impl Transport {
         } else {
             // No visibility point sees the emitter (a sliver of it above the receiver's
             // horizon): fall back to the Gauss points with their own verdicts.
-            self.receiver_points(&fk, &ek.region, dist, parallel)
-                .into_iter()
-                .map(|(x, w)| {
+            pts.iter()
+                .map(|&(x, w)| {
                     w * self.point_to_element_with(
                         x,
                         fk.normal,
