@@ -65,6 +65,12 @@ pub struct BenchArgs {
     /// solving every frame at the reference settings. 0 = a reference at every frame.
     #[arg(long, default_value_t = 0)]
     pub ref_stride: usize,
+    /// With --ref-stride: solve the frame-by-frame sweep runs on the reference's frames only and
+    /// extrapolate their time to the whole clip (time × frames / solved frames; frames are
+    /// solved independently, so the strided frames are a uniform sample of the per-frame cost).
+    /// For clips whose every frame would take too long frame by frame (SHELF, ROBOTS).
+    #[arg(long)]
+    pub fbf_on_reference_frames: bool,
     /// Cross-check the reference with the other method at the reference settings on every K-th
     /// frame (frame-by-frame check of a space-time reference; 0 = no check).
     #[arg(long, default_value_t = 0)]
@@ -292,6 +298,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.grid == 0 {
         bail!("--grid must be at least 1");
+    }
+    if args.fbf_on_reference_frames && args.ref_stride == 0 {
+        bail!("--fbf-on-reference-frames needs --ref-stride (the frames it solves are the reference's)");
     }
     if Row::default().metric(&args.metric).is_none() {
         bail!(
@@ -1475,6 +1484,72 @@ fn bench_scene_strided(
     }
     let mut sweep = Vec::new();
     for cfg in configs {
+        if args.fbf_on_reference_frames && cfg.method == Method::FrameByFrame {
+            // The reference's frames only, solved as the reference was; time extrapolated.
+            let (sa, ta) = run_solve(&subsample_from(scene, k, 0), cfg, args.threads)?;
+            let (sb, tb) = if frames_b.is_empty() {
+                (None, 0.0)
+            } else {
+                let (s, t) = run_solve(&subsample_from(scene, k, 1), cfg, args.threads)?;
+                (Some(s), t)
+            };
+            let solved = frames_a.len() + frames_b.len();
+            let t = (ta + tb) * frames as f64 / solved as f64;
+            let a = sample_grid(&sa, &points, frames_a.len());
+            let mut g = grid_errors(&a, &ref_a, &weights, frames_a.len());
+            let b = sb
+                .as_ref()
+                .map_or_else(Vec::new, |s| sample_grid(s, &points, frames_b.len()));
+            let a0 = &a[..frames_b.len() * np * 3];
+            let r0 = &ref_a[..frames_b.len() * np * 3];
+            (g.flicker_mean, g.flicker_max, g.tv_ratio) =
+                pair_flicker(a0, &b, r0, &ref_b, &weights);
+            let c = gather_corners(&sa, &corner_objects, frames_a.len());
+            let e = sthr::metrics::relative_errors(&c, &ref_corners, frames_a.len());
+            let corner = ErrorStats {
+                l1_mean: mean(e.iter().map(|x| x.0)),
+                l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
+                l2_mean: mean(e.iter().map(|x| x.1)),
+                l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
+                flicker_mean: f64::NAN,
+                ..ErrorStats::default()
+            };
+            let st = sa.stats();
+            println!(
+                "   fbf threshold {}: {solved} of {frames} frames solved in {:.2} s, extrapolated to {t:.2} s",
+                cfg.threshold,
+                ta + tb
+            );
+            let row = Row {
+                scene: label_short.clone(),
+                frames,
+                method: cfg.label.clone(),
+                order: st.order,
+                threshold: cfg.threshold,
+                min_area: cfg.min_area,
+                time_s: t,
+                refine_s: st.refine_seconds,
+                peak_mem_mb: st.peak_memory_mb,
+                model_mem_mb: (st.element_bytes + st.link_bytes) as f64 / 1e6,
+                elements: st.elements,
+                leaves: st.leaves,
+                links: st.links,
+                light_links: st.light_links,
+                rays: st.shadow_rays,
+                interactions: st.interactions,
+                iterations: st.iterations,
+                converged: st.converged,
+                grid: g,
+                corner,
+                jump_half: None,
+                jump_max: None,
+                threads: st.threads,
+                load_avg: load_avg(),
+            };
+            report_row(&row, &args.metric);
+            sweep.push(row);
+            continue;
+        }
         let (sol, t) = run_solve(scene, cfg, args.threads)?;
         let row = measure_strided(cfg, &sol, t);
         report_row(&row, &args.metric);

@@ -294,7 +294,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
         "  time       {:.2} s (refine {:.2}, gather {:.2}, push-pull {:.2}, output {:.2})",
         s.total_seconds, s.refine_seconds, s.gather_seconds, s.push_pull_seconds, s.output_seconds
     );
-    println!("  hierarchy  {} elements ({} leaves), {} links + {} light links, {} space / {} time splits", s.elements, s.leaves, s.links, s.light_links, s.space_splits, s.time_splits);
+    println!("  hierarchy  {} elements ({} leaves), {} links + {} light links, {} space / {} time splits, {} cluster links split in time", s.elements, s.leaves, s.links, s.light_links, s.space_splits, s.time_splits, s.cluster_time_splits);
     println!(
         "  work       {} shadow rays, {} interactions, {} iterations ({})",
         s.shadow_rays,

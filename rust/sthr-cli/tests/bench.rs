@@ -118,3 +118,78 @@ fn bench_writes_runs_and_errors_shrink_with_the_threshold() {
     assert_eq!(series.lines().count(), 1 + 6 * 2, "{series}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `--fbf-on-reference-frames` solves the frame-by-frame runs on the strided reference's frames
+/// only: frames are solved independently, so its errors and flicker are those of the full
+/// frame-by-frame run on the same frames, and only the time is extrapolated.
+#[test]
+fn strided_frame_by_frame_measures_the_same_errors() {
+    let run = |extra: &[&str], tag: &str| -> Vec<String> {
+        let out = std::env::temp_dir().join(format!("sthr-bench-fbf-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let status = Command::new(env!("CARGO_BIN_EXE_sthr"))
+            .args([
+                "bench",
+                "--scenes",
+                "cornell",
+                "--frames",
+                "8",
+                "--methods",
+                "fbf",
+                "--thresholds",
+                "0.2",
+                "--grid",
+                "2",
+                "--ref-stride",
+                "4",
+                "--ref-threshold",
+                "0.05",
+                "--ref-min-area",
+                "1e-3",
+                "--min-area",
+                "1e-3",
+                "--out",
+            ])
+            .arg(&out)
+            .args(extra)
+            .output()
+            .expect("running sthr bench");
+        assert!(
+            status.status.success(),
+            "sthr bench failed: {}\n{}",
+            String::from_utf8_lossy(&status.stdout),
+            String::from_utf8_lossy(&status.stderr)
+        );
+        let text = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+        let _ = std::fs::remove_dir_all(&out);
+        text.lines().map(str::to_string).collect()
+    };
+    let full = run(&[], "full");
+    let strided = run(&["--fbf-on-reference-frames"], "strided");
+    let header: Vec<&str> = full[0].split(',').collect();
+    let row = |lines: &[String]| -> Vec<String> {
+        let m = column(&header, "method");
+        lines
+            .iter()
+            .find(|l| l.split(',').nth(m) == Some("fbf"))
+            .expect("an fbf row")
+            .split(',')
+            .map(str::to_string)
+            .collect()
+    };
+    let (a, b) = (row(&full), row(&strided));
+    for name in [
+        "grid_l1_mean",
+        "grid_l2_mean",
+        "grid_l2_max",
+        "flicker_mean",
+        "corner_l2_mean",
+    ] {
+        let i = column(&header, name);
+        let (x, y): (f64, f64) = (a[i].parse().expect("number"), b[i].parse().expect("number"));
+        assert!(
+            (x - y).abs() <= 1e-9 * x.abs().max(1e-12),
+            "{name}: full {x} vs strided {y}"
+        );
+    }
+}

@@ -3,8 +3,9 @@
 //!
 //! The solve starts from one root cluster holding every face and its self-link. Refining a cluster
 //! link splits the larger cluster lazily: the root first into one cluster per rigid motion (all
-//! static geometry is one motion), then by one octree step on the member centroids (a median
-//! split when they all fall in one octant); clusters of at most four faces split into the faces.
+//! static geometry is one motion), then by one octree step on the member centroids (in the
+//! motion's own frame; a median split when they all fall in one octant); clusters of at most four
+//! faces split into the faces.
 //!
 //! Transfers (this implementation's choices, documented in docs/algorithm.md):
 //! - **emission** from a cluster is isotropic: a cluster of area A and area-mean radiance B̄
@@ -14,10 +15,17 @@
 //!   a plane facing the emitter, is handed to each contained face times its cosθᵢ towards the
 //!   emitter's centre;
 //! - Ṽ is the fraction of unblocked shadow rays between sampled member faces;
-//! - the oracle bounds a cluster link's error by ρ_max · B_max · g_max (g the geometric factor
-//!   without visibility, infinite when the boxes overlap), and refines above ε.
+//! - the oracle bounds a cluster link's error by ρ_max · B_max · g_max, with g_max the largest
+//!   geometric factor (without visibility) a receiver point can have over the link's interval:
+//!   min(c, A_l/(π d²)) from the two boxes swept over the interval (d their gap, c = 1, or 2 for
+//!   a two-sided receiver), tightened by the sampled maximum where the boxes are apart
+//!   ([`Transport::cluster_transfer`]); it refines above ε.
 //!
-//! Cluster links live over the whole animation; time refinement happens on face links.
+//! Cluster links start over the whole animation. A refined one is split in time when one half of
+//! its interval has less than half the bound of the whole (an end moving away or coming close:
+//! the half-interval clusters are bounded by their own swept boxes, seed §3.3), else in space.
+//! Once both ends are faces, the receiver is taken over exactly the link's interval: its
+//! elements over that interval, split in time as needed (the contained surface duplicated).
 
 use crate::basis::Interval;
 use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
@@ -71,6 +79,8 @@ pub struct MotionGroup {
     /// For a static motion: each member's world centroid and unit normal, as
     /// [`Transport::centroid_at`] gives them at any time (the same values, bit for bit).
     pub fixed: Option<Vec<(DVec3, DVec3)>>,
+    /// Box of the members in the motion's own space (swept by M(t) for a sub-interval's box).
+    pub local: (DVec3, DVec3),
 }
 
 /// All clusters of a solve.
@@ -115,7 +125,14 @@ impl Clusters {
                     motion,
                     members: vec![i],
                     fixed: None,
+                    local: (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
                 }),
+            }
+        }
+        for g in &mut groups {
+            for &i in &g.members {
+                let (a, b) = tr.element_local_box(h, members[i as usize]);
+                g.local = (g.local.0.min(a), g.local.1.max(b));
             }
         }
         let t = tr.clock.mid(Interval::ROOT);
@@ -156,6 +173,34 @@ impl Clusters {
     pub fn radius(&self, id: u32) -> f64 {
         let c = self.get(id);
         0.5 * (c.hi - c.lo).length()
+    }
+
+    /// World box of a cluster swept over `iv` (seed §3.3: a cluster over a sub-interval is
+    /// bounded by its members' motion over that interval only): the box kept for the whole
+    /// animation, or each motion group's local box swept by its motion over `iv`.
+    #[must_use]
+    pub fn box_over(&self, id: u32, tr: &Transport, iv: Interval) -> (DVec3, DVec3) {
+        let c = self.get(id);
+        if iv == Interval::ROOT || tr.clock.fixed.is_some() {
+            return (c.lo, c.hi);
+        }
+        let (a, b) = tr.clock.bounds(iv);
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for g in &c.groups {
+            let (gl, gh) = tr.motions[g.motion as usize].bounds_over(g.local.0, g.local.1, a, b);
+            lo = lo.min(gl);
+            hi = hi.max(gh);
+        }
+        // Never looser than the whole animation's box.
+        (lo.max(c.lo), hi.min(c.hi))
+    }
+
+    /// Half the diagonal of a cluster's box swept over `iv`.
+    #[must_use]
+    pub fn radius_over(&self, id: u32, tr: &Transport, iv: Interval) -> f64 {
+        let (lo, hi) = self.box_over(id, tr, iv);
+        0.5 * (hi - lo).length()
     }
 
     /// Children of a cluster, splitting it on first use (see the module documentation).
@@ -245,12 +290,23 @@ impl Cluster {
     }
 }
 
-/// One Christensen-style octree step on member centroids (at mid-animation); a median split on
-/// the longest axis when every centroid falls into one octant.
+/// One Christensen-style octree step on member centroids, in the motion's own frame when every
+/// member moves with one rigid motion (the split is then the same at every time, seed §3.3),
+/// else in the world at mid-animation; a median split on the longest axis when every centroid
+/// falls into one octant.
 fn octree_step(tr: &Transport, h: &Hierarchy, members: &[ElemId]) -> Vec<Vec<ElemId>> {
+    let motion_of = |m: ElemId| tr.patches[h.get(m).patch as usize].motion;
+    let one_motion = members.first().is_some_and(|&m0| {
+        !tr.motions[motion_of(m0) as usize].is_static()
+            && members.iter().all(|&m| motion_of(m) == motion_of(m0))
+    });
     let t = tr.clock.mid(Interval::ROOT);
     let centroid = |m: ElemId| {
-        let f = tr.place(h.get(m).patch, t);
+        let f = if one_motion {
+            tr.patches[h.get(m).patch as usize].place(&glam::DAffine3::IDENTITY)
+        } else {
+            tr.place(h.get(m).patch, t)
+        };
         let (p, n) = f.polygon(&h.get(m).region);
         p[..n].iter().copied().sum::<DVec3>() / n as f64
     };

@@ -54,6 +54,11 @@ pub struct Link {
     pub n_times: u8,
     /// Cluster emitter: per-member weights (oriented emission, see `cluster`).
     pub emit_w: Vec<f32>,
+    /// A link with a cluster end: the interval it covers (halved by time splits, seed §3.3).
+    /// Links between elements cover their receiver's interval and ignore it.
+    pub interval: Interval,
+    /// A link with a cluster end: the oracle's bound over each half of `interval`.
+    pub halves: [f32; 2],
 }
 
 impl Link {
@@ -66,6 +71,16 @@ impl Link {
             light_err: 0.0,
             n_times: 0,
             emit_w: Vec::new(),
+            interval: Interval::ROOT,
+            halves: [0.0; 2],
+        }
+    }
+
+    /// A new link between the same ends over the same interval (to be computed again).
+    fn renewed(&self, receiver: ElemId) -> Self {
+        Link {
+            interval: self.interval,
+            ..Link::new(receiver, self.source)
         }
     }
 }
@@ -207,6 +222,7 @@ fn accumulate(total: &mut Stats, s: &Stats) {
     total.oracle_calls += s.oracle_calls;
     total.space_splits += s.space_splits;
     total.time_splits += s.time_splits;
+    total.cluster_time_splits += s.cluster_time_splits;
     total.iterations = total.iterations.max(s.iterations);
     total.converged = if total.iterations == s.iterations && total.elements == s.elements {
         s.converged
@@ -504,9 +520,10 @@ impl Solver<'_> {
             }
             match l.source {
                 Source::Element(e) if is_cluster(e) || is_cluster(l.receiver) => {
-                    let t = tr.cluster_transfer(h, clusters, l.receiver, e);
+                    let t = tr.cluster_transfer(h, clusters, l.receiver, e, l.interval);
                     l.coef = t.matrix;
                     l.light_err = t.bound;
+                    l.halves = t.halves.map(|v| v as f32);
                     l.control = t.cosines;
                     l.emit_w = t.emit_weights;
                 }
@@ -570,10 +587,17 @@ impl Solver<'_> {
                     (0..3).map(|ch| self.h.get(e).b[ch][0]).fold(0.0, f64::max)
                 };
                 let err = rho * b * l.light_err;
-                return if err > self.eps || (err.is_nan() && b > 0.0) {
-                    Verdict::Space
+                if !(err > self.eps || (err.is_nan() && b > 0.0)) {
+                    return Verdict::Keep;
+                }
+                // Split in time where one half of the interval is much cheaper than the whole
+                // (an end that moves away, or comes close, during it): each half-interval
+                // cluster is bounded by its own swept box (seed §3.3).
+                let low = f64::from(l.halves[0].min(l.halves[1]));
+                return if self.tr.can_split_time(l.interval) && low < 0.5 * l.light_err {
+                    Verdict::Time
                 } else {
-                    Verdict::Keep
+                    Verdict::Space
                 };
             }
         }
@@ -679,7 +703,8 @@ impl Solver<'_> {
                 let cluster_link =
                     is_cluster(recv) || matches!(src, Source::Element(e) if is_cluster(e));
                 let out = if cluster_link {
-                    Some(self.refine_cluster(recv, src))
+                    let iv = self.links[i].interval;
+                    Some(self.refine_cluster(recv, src, iv, *v == Verdict::Time))
                 } else {
                     match v {
                         Verdict::Time => self
@@ -688,10 +713,11 @@ impl Solver<'_> {
                         Verdict::Emitter => self.refine_space(recv, src, true),
                         _ => self.refine_space(recv, src, false),
                     }
+                    .map(|new| new.into_iter().map(|(r, s)| Link::new(r, s)).collect())
                 };
                 if let Some(new) = out {
                     dead[i] = true;
-                    fresh.extend(new.into_iter().map(|(r, s)| Link::new(r, s)));
+                    fresh.extend(new);
                 }
             }
             // Links stay at space leaves of their receivers: a link whose receiver was split in
@@ -706,7 +732,7 @@ impl Solver<'_> {
             for (i, l) in self.links.iter().enumerate() {
                 if !dead[i] && !is_cluster(l.receiver) && split[l.receiver as usize] {
                     dead[i] = true;
-                    fresh.push(Link::new(l.receiver, l.source));
+                    fresh.push(l.renewed(l.receiver));
                 }
             }
             let fresh = self.descend_space(fresh);
@@ -806,37 +832,103 @@ impl Solver<'_> {
         k != l && !emitter_dark && !receiver_black && !self.tr.never_facing(&self.h, k, l)
     }
 
-    /// Refine a link with a cluster end: split the larger cluster (lazily) and link the parts.
-    fn refine_cluster(&mut self, k: u32, src: Source) -> Vec<(ElemId, Source)> {
+    /// Refine a link with a cluster end over `iv`: in time, the same ends over each half of
+    /// `iv`; in space, split the larger cluster (lazily, by its box over `iv`) and link the parts
+    /// over `iv`. Where both ends are then faces, the link becomes an element link whose
+    /// receiver covers exactly `iv` (the face's elements over `iv`, split in time as needed:
+    /// the contained surface duplicated over each half-interval, seed §3.3).
+    fn refine_cluster(&mut self, k: u32, src: Source, iv: Interval, time: bool) -> Vec<Link> {
         let Source::Element(l) = src else {
             return Vec::new();
         };
-        let mut out = Vec::new();
-        let push = |s: &Self, a: u32, b: u32, out: &mut Vec<(ElemId, Source)>| {
+        if time {
+            self.stats.cluster_time_splits += 1;
+            return iv
+                .children()
+                .into_iter()
+                .map(|c| Link {
+                    interval: c,
+                    ..Link::new(k, src)
+                })
+                .collect();
+        }
+        let mut pairs = Vec::new();
+        let push = |s: &Self, a: u32, b: u32, out: &mut Vec<(u32, u32)>| {
             if a == b && !is_cluster(a) {
                 return;
             }
             if !is_cluster(a) && !is_cluster(b) && !s.surface_pair_ok(a, b) {
                 return;
             }
-            out.push((a, Source::Element(b)));
+            out.push((a, b));
         };
         if k == l {
             let kids = self.clusters.split(k, &self.tr, &self.h);
             for &a in &kids {
                 for &b in &kids {
-                    push(self, a, b, &mut out);
+                    push(self, a, b, &mut pairs);
                 }
             }
         } else if is_cluster(k)
-            && (!is_cluster(l) || self.clusters.radius(k) >= self.clusters.radius(l))
+            && (!is_cluster(l)
+                || self.clusters.radius_over(k, &self.tr, iv)
+                    >= self.clusters.radius_over(l, &self.tr, iv))
         {
             for c in self.clusters.split(k, &self.tr, &self.h) {
-                push(self, c, l, &mut out);
+                push(self, c, l, &mut pairs);
             }
         } else {
             for c in self.clusters.split(l, &self.tr, &self.h) {
-                push(self, k, c, &mut out);
+                push(self, k, c, &mut pairs);
+            }
+        }
+        let mut out = Vec::with_capacity(pairs.len());
+        for (a, b) in pairs {
+            if is_cluster(a) || is_cluster(b) {
+                out.push(Link {
+                    interval: iv,
+                    ..Link::new(a, Source::Element(b))
+                });
+            } else {
+                for r in self.receivers_over(a, iv) {
+                    out.push(Link::new(r, Source::Element(b)));
+                }
+            }
+        }
+        out
+    }
+
+    /// The elements of `e`'s subtree over exactly `iv` (⊆ e's interval) that together cover
+    /// e's region: time children towards `iv` (leaves are split in time as needed), every space
+    /// child on the way.
+    fn receivers_over(&mut self, e: ElemId, iv: Interval) -> Vec<ElemId> {
+        let mut out = Vec::new();
+        let mut stack = vec![e];
+        while let Some(x) = stack.pop() {
+            let ix = self.h.get(x).interval;
+            if ix == iv || !iv.within(ix) {
+                out.push(x);
+                continue;
+            }
+            match self.h.get(x).children {
+                Children::Space(ids) => stack.extend(ids.iter().rev()),
+                Children::Time(ids) => {
+                    stack.extend(
+                        ids.into_iter()
+                            .filter(|&c| iv.within(self.h.get(c).interval)),
+                    );
+                }
+                Children::None => {
+                    if self.tr.can_split_time(ix) {
+                        let kids = self.split_time(x);
+                        stack.extend(
+                            kids.into_iter()
+                                .filter(|&c| iv.within(self.h.get(c).interval)),
+                        );
+                    } else {
+                        out.push(x);
+                    }
+                }
             }
         }
         out
@@ -881,7 +973,7 @@ impl Solver<'_> {
             match self.h.get(l.receiver).children {
                 Children::Space(ids) => {
                     for c in ids.iter().rev() {
-                        stack.push(Link::new(*c, l.source));
+                        stack.push(l.renewed(*c));
                     }
                 }
                 _ => out.push(l),
@@ -1004,15 +1096,28 @@ impl Solver<'_> {
         match l.source {
             Source::Light(_) => l.coef,
             Source::Element(e) if is_cluster(e) => {
-                // Delayed pull: Σ_j w_j B_j over the emitter's members, coefficient by coefficient.
-                let mut out = ZERO;
+                // Delayed pull: the members' radiance mixed by their weights, B̃ = Σ_j ŵ_j B_j
+                // (ŵ_j = w_j / Σ w, coefficient by coefficient), then carried by the link's
+                // matrix, which holds the time dependence of the total factor over the link's
+                // interval.
+                let mut mix = ZERO;
+                let total: f64 = l.emit_w.iter().map(|w| f64::from(*w)).sum();
+                if total <= 0.0 {
+                    return ZERO;
+                }
                 for (m, w) in self.clusters.get(e).members.iter().zip(&l.emit_w) {
                     let b = &self.h.get(*m).b;
-                    let w = f64::from(*w);
+                    let w = f64::from(*w) / total;
                     for ch in 0..3 {
                         for i in 0..order {
-                            out[ch][i] += w * b[ch][i];
+                            mix[ch][i] += w * b[ch][i];
                         }
+                    }
+                }
+                let mut out = ZERO;
+                for ch in 0..3 {
+                    for i in 0..order {
+                        out[ch][i] = (0..order).map(|j| l.coef[i][j] * mix[ch][j]).sum();
                     }
                 }
                 out

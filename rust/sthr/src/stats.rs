@@ -27,6 +27,8 @@ pub struct Stats {
     pub space_splits: u64,
     /// Splits in time.
     pub time_splits: u64,
+    /// Cluster links split in time (two half-interval links, seed §3.3).
+    pub cluster_time_splits: u64,
     /// Refine–gather–push-pull iterations.
     pub iterations: usize,
     /// Whether the iteration reached the tolerance.

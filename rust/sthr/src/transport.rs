@@ -771,7 +771,7 @@ impl Transport {
     }
 
     /// Box of an element in its object's own space.
-    fn element_local_box(&self, h: &Hierarchy, e: ElemId) -> (DVec3, DVec3) {
+    pub(crate) fn element_local_box(&self, h: &Hierarchy, e: ElemId) -> (DVec3, DVec3) {
         let el = h.get(e);
         let local = self.patches[el.patch as usize].place(&glam::DAffine3::IDENTITY);
         let (poly, n) = local.polygon(&el.region);
@@ -1607,8 +1607,13 @@ impl Transport {
 pub struct ClusterTransfer {
     /// Interaction matrix over the whole animation (receiver basis × emitter basis).
     pub matrix: Mat,
-    /// Largest geometric factor seen (without visibility); infinite when the ends overlap.
+    /// Bound on the geometric factor (without visibility) any receiver point has over the
+    /// link's interval: the swept-box bound, tightened by the sampled maximum where the boxes
+    /// are apart (see [`Transport::cluster_transfer`]); infinite for a self-link.
     pub bound: f64,
+    /// The same bound over each half of the interval (equal to `bound` where splitting in
+    /// time cannot help: static ends, or the deepest level).
+    pub halves: [f64; 2],
     /// For a cluster receiver: cosθᵢ of each member towards the emitter (time mean).
     pub cosines: Vec<f32>,
     /// For a cluster emitter: each member's weight (time mean of its geometric factor with
@@ -1713,8 +1718,6 @@ impl Members {
 /// placed by one fixed affine map, so its centroid and normal are the same numbers at any t):
 /// [`Transport::cluster_transfer`] then computes it once and casts only the shadow rays per node.
 struct NodeGeom {
-    /// The emitter's centre: area-weighted mean of the member centroids, c = Σ A_j x̄_j / Σ A_j.
-    c_emit: DVec3,
     /// Receiver sample points: (point, normal, patch, weight).
     pts: Vec<(DVec3, DVec3, u32, f64)>,
     /// Per receiver point: the emitter's geometric factors (see [`PointGeom`]).
@@ -1869,9 +1872,10 @@ impl Transport {
         }
     }
 
-    /// Everything about a cluster link at time t that does not involve visibility: the emitter's
-    /// centre, the receiver's sample points, the geometric factors from the emitter at each point
-    /// (and the members that get shadow rays), and a cluster receiver's member irradiance.
+    /// Everything about a cluster link at time t that does not involve visibility: the
+    /// receiver's sample points (for a cluster, members facing the emitter's centre), the
+    /// geometric factors from the emitter at each point (and the members that get shadow rays),
+    /// and a cluster receiver's member irradiance.
     fn node_geom(
         &self,
         h: &Hierarchy,
@@ -1980,7 +1984,6 @@ impl Transport {
             None => Vec::new(),
         };
         NodeGeom {
-            c_emit,
             pts,
             per_pt,
             emit_at,
@@ -1989,10 +1992,24 @@ impl Transport {
         }
     }
 
-    /// Transfer of a link whose receiver `k` or emitter `l` is a cluster, over the whole
-    /// animation: I[i][j] = Σ_m w_m Φᵢ(t_m) Φⱼ(t_m) ḡ(t_m), with ḡ the mean geometric factor over the
-    /// receiver's sample points (face quadrature points, or sampled member centroids facing the
-    /// emitter for a cluster).
+    /// Transfer of a link whose receiver `k` or emitter `l` is a cluster, over the interval `iv`
+    /// (the whole animation, or a half-interval after time splits, seed §3.3):
+    ///
+    /// I[i][j] = (|I|/|T_k|) Σ_m w_m Φᵢ^{T_k}(t_m) Φⱼ^{T_l}(t_m) ḡ(t_m),
+    ///
+    /// with t_m the Gauss nodes over I (weights summing to 1), T_k and T_l the ends' own
+    /// intervals (the whole animation for a cluster; I ⊆ T_k, T_l), and ḡ the mean geometric
+    /// factor with visibility over the receiver's sample points (face quadrature points, or
+    /// sampled member centroids facing the emitter for a cluster). The link's light then lands
+    /// on the receiver's basis over T_k, zero outside I.
+    ///
+    /// The oracle bound (see [`ClusterTransfer::bound`]) comes from the boxes swept over I:
+    /// no receiver point sees more than g_box = min(c, A_l / (π d²)) of the emitter, with d the
+    /// gap between the two boxes, A_l the emitter's area and c = 1 (2 for two-sided receivers)
+    /// the largest factor a point can have. Where the gap is smaller than the emitter's radius
+    /// the point-to-point sums are not trusted and g_box is the bound; elsewhere the sampled
+    /// maximum, capped by g_box. Every sampled factor is capped at c, so that what the link
+    /// carries never exceeds what the bound allows.
     #[must_use]
     pub fn cluster_transfer(
         &self,
@@ -2000,10 +2017,10 @@ impl Transport {
         cl: &crate::cluster::Clusters,
         k: u32,
         l: u32,
+        iv: Interval,
     ) -> ClusterTransfer {
         use crate::cluster::is_cluster;
         self.interactions.fetch_add(1, Ordering::Relaxed);
-        let iv = Interval::ROOT;
         let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
         let n_recv = if is_cluster(k) {
             cl.get(k).members.len()
@@ -2024,11 +2041,11 @@ impl Transport {
             return ClusterTransfer {
                 matrix: m,
                 bound: f64::INFINITY,
+                halves: [f64::INFINITY; 2],
                 cosines,
                 emit_weights: emit_w,
             };
         }
-        let mut bound: f64 = 0.0;
         // Static ends that no moving object can come between: one time node suffices.
         let is_static = |e: ElemId| {
             self.motions[self.patches[h.get(e).patch as usize].motion as usize].is_static()
@@ -2041,18 +2058,76 @@ impl Transport {
             }
         };
         let all_static = end_static(k) && end_static(l);
-        let node_box = |id: u32| {
+        let node_box = |id: u32, iv: Interval| {
             if is_cluster(id) {
-                (cl.get(id).lo, cl.get(id).hi)
+                cl.box_over(id, self, iv)
             } else {
                 self.element_box(h, id, iv)
             }
+        };
+        // The ends' own intervals, and the part of the receiver's interval this link covers.
+        let own = |id: u32| {
+            if is_cluster(id) {
+                Interval::ROOT
+            } else {
+                h.get(id).interval
+            }
+        };
+        let (tk, tl) = (own(k), own(l));
+        let cover = if self.clock.fixed.is_some() {
+            1.0
+        } else {
+            0.5f64.powi(i32::from(iv.level.saturating_sub(tk.level)))
+        };
+        // The swept-box bound over an interval.
+        let cap = if is_cluster(k) {
+            if cl
+                .get(k)
+                .members
+                .iter()
+                .any(|&e| self.patches[h.get(e).patch as usize].two_sided)
+            {
+                2.0
+            } else {
+                1.0
+            }
+        } else if self.patches[h.get(k).patch as usize].two_sided {
+            2.0
+        } else {
+            1.0
+        };
+        let area_l = if is_cluster(l) {
+            cl.get(l).area
+        } else {
+            h.get(l).area
+        };
+        let box_bound = |iv: Interval| {
+            let (a, b) = (node_box(k, iv), node_box(l, iv));
+            let gap = (a.0 - b.1).max(b.0 - a.1).max(DVec3::ZERO).length();
+            let radius = 0.5 * (b.1 - b.0).length();
+            let g = if gap > 0.0 {
+                (area_l / (std::f64::consts::PI * gap * gap)).min(cap)
+            } else {
+                cap
+            };
+            (g, gap < radius)
+        };
+        let (g_box, near) = box_bound(iv);
+        let halves_box = if all_static || !self.can_split_time(iv) {
+            [(g_box, near); 2]
+        } else {
+            let [a, b] = iv.children();
+            [box_bound(a), box_bound(b)]
         };
         // The shaft between the two ends' boxes (DESIGN.md §5): its candidate occluders decide
         // whether the kernel is time-constant, and shadow rays are tested against them only.
         let occluders = (self.shaft_culling || self.skip_constant).then(|| {
             let none = (u32::MAX, u32::MAX);
-            self.candidates(Shaft::new(node_box(k), node_box(l)), iv, [none, none])
+            self.candidates(
+                Shaft::new(node_box(k, iv), node_box(l, iv)),
+                iv,
+                [none, none],
+            )
         });
         let constant = self.clock.fixed.is_some()
             || (self.skip_constant
@@ -2070,6 +2145,9 @@ impl Transport {
         } else {
             self.clock.nodes(iv, &self.time_rule, 4.0, 8)
         };
+        let t_mid = self.clock.mid(iv);
+        // Largest sampled factor in each half of the interval.
+        let mut sampled = [0.0f64; 2];
         // Static ends: the geometry is the same at every node (see [`NodeGeom`]); only the
         // shadow rays are cast again at each node, against the occluders of that time.
         let mut fixed_geom: Option<NodeGeom> = None;
@@ -2085,6 +2163,7 @@ impl Transport {
                 fresh = self.node_geom(h, cl, k, l, t);
                 &fresh
             };
+            let half = usize::from(t >= t_mid);
             let mut g = 0.0;
             // The same without visibility, for the cluster receiver's mean visibility Ṽ.
             let mut g_open = 0.0;
@@ -2095,14 +2174,14 @@ impl Transport {
                 // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ, kept as a per-member weight so that the gather
                 // uses the members' current radiance.
                 let c = cl.get(l);
-                let radius = 0.5 * (c.hi - c.lo).length();
                 for (&(x, _, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
-                    if (geom.c_emit - x).length_squared() <= radius * radius {
-                        bound = f64::INFINITY;
-                    }
                     if pg.total <= 0.0 {
                         continue;
                     }
+                    // No point sees more than c of anything: a point-to-point sum above it
+                    // (members close to x) is scaled down to c.
+                    let capped = pg.total.min(cap);
+                    let scale = capped / pg.total;
                     // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
                     // weighted by their contribution.
                     let rpatch = &self.patches[rp as usize];
@@ -2124,17 +2203,17 @@ impl Transport {
                     }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
-                        *nw += wt * geo * v;
+                        *nw += wt * geo * scale * v;
                     }
-                    bound = bound.max(pg.total);
-                    g += wt * pg.total * v;
-                    g_open += wt * pg.total;
+                    sampled[half] = sampled[half].max(capped);
+                    g += wt * capped * v;
+                    g_open += wt * capped;
                 }
             } else if let Some(fl) = &geom.face {
                 let el = h.get(l);
                 for (&(x, n, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
                     let geo = pg.total;
-                    bound = bound.max(geo);
+                    sampled[half] = sampled[half].max(geo.min(cap));
                     g_open += wt * geo;
                     if geo > 0.0 {
                         g += wt
@@ -2151,16 +2230,17 @@ impl Transport {
                 }
             }
             // Oriented reception (immediate push, seed §3.5): each member's own irradiance E_i
-            // (its centroid and normal against the emitter, without visibility) over the mean Ē
-            // of the members; the mean visibility Ṽ = g/g_open comes from the shadow rays above.
+            // (its centroid and normal against the emitter, without visibility, at most c) over
+            // the mean Ē of the members; the mean visibility Ṽ = g/g_open comes from the shadow
+            // rays above.
             if !is_cluster(k) {
                 for (ew, nw) in emit_w.iter_mut().zip(&node_w) {
                     *ew += (w * nw) as f32;
                 }
             } else {
-                let e_i = &geom.e_i;
+                let e_i: Vec<f64> = geom.e_i.iter().map(|e| e.min(cap)).collect();
                 let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
-                for (c, e) in cosines.iter_mut().zip(e_i) {
+                for (c, e) in cosines.iter_mut().zip(&e_i) {
                     if mean > 0.0 {
                         *c += (w * e / mean) as f32;
                     }
@@ -2175,23 +2255,42 @@ impl Transport {
                 }
                 g = g_new;
             }
-            if constant {
+            if constant && iv == tk && iv == tl {
                 // I = ḡ·(1/|T|)∫ Φᵢ Φⱼ = ḡ·δᵢⱼ.
                 for i in 0..self.order {
                     m[i][i] = g;
                 }
+            } else if constant {
+                // A constant kernel over part of an end's interval: integrate the bases.
+                for (tq, wq) in self.clock.nodes(iv, &self.time_rule, 4.0, 8) {
+                    let (sk, sl) = (self.clock.s(tk, tq), self.clock.s(tl, tq));
+                    for i in 0..self.order {
+                        for j in 0..self.order {
+                            m[i][j] += cover * wq * phi(i, sk) * phi(j, sl) * g;
+                        }
+                    }
+                }
             } else {
-                let s = self.clock.s(iv, t);
+                let (sk, sl) = (self.clock.s(tk, t), self.clock.s(tl, t));
                 for i in 0..self.order {
                     for j in 0..self.order {
-                        m[i][j] += w * phi(i, s) * phi(j, s) * g;
+                        m[i][j] += cover * w * phi(i, sk) * phi(j, sl) * g;
                     }
                 }
             }
         }
+        if constant {
+            sampled[1] = sampled[0];
+        }
+        let bound_of = |s: f64, (gb, near): (f64, bool)| if near { gb } else { s.min(gb) };
+        let halves = [
+            bound_of(sampled[0], halves_box[0]),
+            bound_of(sampled[1], halves_box[1]),
+        ];
         ClusterTransfer {
             matrix: m,
-            bound,
+            bound: bound_of(sampled[0].max(sampled[1]), (g_box, near)),
+            halves,
             cosines,
             emit_weights: emit_w,
         }

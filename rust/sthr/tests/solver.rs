@@ -568,7 +568,32 @@ fn clustered_matches_unclustered_2k() {
     compare_clustering(&scenes::spots_subdivided(8, 18));
 }
 
-fn compare_clustering(scene: &sthr::Scene) {
+/// The same with moving geometry: a 0.5 m box crossing the SPOTS room (6×6 quads per wall)
+/// over 16 frames. Its cluster's box swept over the whole clip spans the room, so cluster links
+/// to it are split in time (half-interval clusters bounded by their own swept boxes, seed §3.3)
+/// before they are split in space; the result still agrees with the face-level solve within ε.
+#[test]
+fn clustered_matches_unclustered_with_motion() {
+    let frames = 16;
+    let mut scene = scenes::spots_subdivided(frames, 6);
+    let path: Vec<Matrix4> = (0..frames)
+        .map(|f| translation(1.0 + 5.5 * f as f64 / (frames - 1) as f64, 3.4, 0.0))
+        .collect();
+    scene.add_object(
+        "mover",
+        box_mesh([0.0; 3], [0.5; 3], false),
+        [0.6; 3],
+        [0.0; 3],
+        path,
+    );
+    let clustered = compare_clustering(&scene);
+    assert!(
+        clustered.stats().cluster_time_splits > 0,
+        "no cluster link was split in time"
+    );
+}
+
+fn compare_clustering(scene: &sthr::Scene) -> Solution {
     let on = Settings {
         clustering_min_faces: 0,
         ..Settings::default()
@@ -601,10 +626,12 @@ fn compare_clustering(scene: &sthr::Scene) {
     }
     let ratio = total_b / total_a;
     eprintln!(
-        "clustered/unclustered radiance {ratio:.4}, links {} vs {}",
+        "clustered/unclustered radiance {ratio:.4}, links {} vs {}, cluster time splits {}",
         b.stats().links,
-        a.stats().links
+        a.stats().links,
+        b.stats().cluster_time_splits
     );
     assert!((ratio - 1.0).abs() < eps, "total radiance ratio {ratio}");
     assert!(b.stats().links < a.stats().links);
+    b
 }

@@ -564,3 +564,62 @@ fn near_singular_form_factors() {
         );
     }
 }
+
+/// The case random seeds found (three boxes, 36 faces, clustering forced on): power balance
+/// within ε/(1 − ρ_max), as `random_closed_scenes` asserts.
+#[test]
+fn clustered_three_boxes_balance_power() {
+    let boxes = vec![
+        (
+            [0.15, 0.15, 0.15],
+            [0.440_627_372_125_117_43, 0.459_386_101_890_908_4, 0.1],
+            0.478_891_952_497_852_27,
+            0.0,
+        ),
+        (
+            [0.15, 0.15, 0.15],
+            [
+                0.399_116_131_043_125_2,
+                0.402_605_551_206_053_9,
+                0.369_099_557_269_844_1,
+            ],
+            0.361_929_349_496_522,
+            0.531_350_126_821_837_1,
+        ),
+        (
+            [
+                0.339_994_492_685_234_35,
+                0.182_677_645_773_569_4,
+                0.159_413_372_468_536_43,
+            ],
+            [
+                0.461_311_663_842_938_26,
+                0.451_736_294_473_445_9,
+                0.163_176_879_742_677_22,
+            ],
+            0.495_351_012_175_444_6,
+            0.461_574_123_451_018_3,
+        ),
+    ];
+    let mut scene = random_scene(boxes);
+    scene.objects[0].emission[0] = [1.0; 3];
+    let settings = Settings {
+        order: 1,
+        threshold: 0.03,
+        tolerance: 1e-6,
+        clustering: true,
+        clustering_min_faces: 0,
+        ..Settings::default()
+    };
+    let a = run(&scene, &settings);
+    let (e, ab) = a.energy(0);
+    let rho_max = scene
+        .objects
+        .iter()
+        .flat_map(|o| o.reflectance.iter().map(|r| r[0]))
+        .fold(0.0, f64::max);
+    let bound = settings.threshold / (1.0 - rho_max);
+    let rel = (ab[0] - e[0]) / e[0];
+    eprintln!("relative imbalance {rel:.4} (bound {bound:.4})");
+    assert!(rel.abs() < bound, "{ab:?} vs {e:?} (bound {bound})");
+}
