@@ -120,6 +120,10 @@ struct SolveArgs {
     /// Turn off shaft culling of shadow rays (to measure what it saves).
     #[arg(long)]
     no_shaft_culling: bool,
+    /// Keep links whose reflected radiance stays below this fraction of ε unrefined (default 0:
+    /// off; see docs/algorithm.md).
+    #[arg(long)]
+    transfer_cutoff: Option<f64>,
     /// Write corner radiance by final gather: every link of a corner's leaf and its ancestors
     /// is evaluated at the corner (sharp shadow and light edges; slower, keeps the links)
     #[arg(long)]
@@ -245,6 +249,9 @@ fn solve(args: &SolveArgs) -> Result<()> {
     }
     settings.skip_constant_kernels = !args.no_skip_constant;
     settings.shaft_culling = !args.no_shaft_culling;
+    if let Some(c) = args.transfer_cutoff {
+        settings.transfer_cutoff = c;
+    }
     settings.final_gather = args.final_gather;
 
     let progress = Arc::new(Progress::new());

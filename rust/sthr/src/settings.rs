@@ -27,7 +27,9 @@ pub struct Settings {
     pub threshold: f64,
     /// Smallest element area as a fraction of the scene's total area.
     pub min_area_fraction: f64,
-    /// Links whose predicted radiance stays below this fraction of ε·scale are never refined.
+    /// Links of a receiver whose whole reflected radiance ρ·Σ_l|I_kl| (over all its links, at
+    /// any time) stays below this fraction of ε·scale are never refined: together they cannot
+    /// err by more. 0 (the default) turns the cutoff off.
     pub transfer_cutoff: f64,
     /// Largest number of refine–gather–push-pull iterations.
     pub max_iterations: usize,
@@ -77,7 +79,7 @@ impl Default for Settings {
             order: 2,
             threshold: 0.05,
             min_area_fraction: 2e-4,
-            transfer_cutoff: 0.02,
+            transfer_cutoff: 0.0,
             max_iterations: 200,
             tolerance: 1e-4,
             space_points: 3,

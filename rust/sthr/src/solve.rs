@@ -659,15 +659,30 @@ impl Solver<'_> {
         let mut changed = false;
         loop {
             self.progress.check()?;
-            // What each element gathers over all its links (time mean, channel sum).
+            // What each element gathers over all its links (time mean, channel sum), and the
+            // most it can gather at any time (largest channel, |Σᵢ vᵢ Φᵢ(s)| ≤ Σᵢ |vᵢ| √(2i+1)).
+            let order = self.h.order;
             let mut gathered = vec![0.0f64; self.h.elements.len()];
+            let mut peak = vec![0.0f64; self.h.elements.len()];
             for l in &self.links {
                 let v = self.link_value(l);
                 let c: f64 = (0..3).map(|ch| v[ch][0]).sum();
+                let p = (0..3)
+                    .map(|ch| {
+                        (0..order)
+                            .map(|i| v[ch][i].abs() * ((2 * i + 1) as f64).sqrt())
+                            .sum::<f64>()
+                    })
+                    .fold(0.0, f64::max);
                 for (m, w) in self.link_targets(l) {
                     gathered[m as usize] += w * c;
+                    peak[m as usize] += w * p;
                 }
             }
+            // Transfer cutoff (Settings::transfer_cutoff): the links of a receiver whose whole
+            // reflected radiance ρ·Σ_l |I_kl| stays below cutoff·ε at all times cannot err by
+            // more than that together, and are kept as they are.
+            let cutoff = self.settings.transfer_cutoff * self.eps;
             let verdicts: Vec<Verdict> = {
                 let this = &*self;
                 pending
@@ -675,6 +690,13 @@ impl Solver<'_> {
                     .with_min_len(16)
                     .map(|&i| {
                         let l = &this.links[i];
+                        if cutoff > 0.0 && !is_cluster(l.receiver) {
+                            let rho = this.rho[this.h.get(l.receiver).patch as usize];
+                            let rho_max = rho.iter().copied().fold(0.0, f64::max);
+                            if rho_max * peak[l.receiver as usize] < cutoff {
+                                return Verdict::Keep;
+                            }
+                        }
                         let total = if is_cluster(l.receiver) {
                             0.0
                         } else {

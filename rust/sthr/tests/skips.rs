@@ -297,3 +297,47 @@ fn a_translating_end_does_not_shadow_itself() {
     assert_eq!(on.rays.load(Ordering::Relaxed), 0);
     assert!(off.rays.load(Ordering::Relaxed) > 0);
 }
+
+/// The transfer cutoff: the links of receivers whose whole reflected radiance stays below
+/// cutoff·ε·scale are kept unrefined; together they err by less than that, so the solve with a
+/// cutoff of 1 agrees with the one without it (the default) within ε of the reflected scale (as
+/// the constant-kernel skip above), with fewer links.
+#[test]
+fn transfer_cutoff_agrees_within_the_threshold() {
+    let eps = 0.05;
+    for scene in [scenes::cornell(4), scenes::mostly_static(8)] {
+        let on = Settings {
+            threshold: eps,
+            transfer_cutoff: 1.0,
+            ..Settings::default()
+        };
+        let off = Settings {
+            transfer_cutoff: 0.0,
+            ..on.clone()
+        };
+        let (a, b) = (run(&scene, &on), run(&scene, &off));
+        // Reflected light only: the emitters' own radiance would make the scale loose.
+        let (mut d, mut scale): (f64, f64) = (0.0, 0.0);
+        for (i, o) in scene.objects.iter().enumerate() {
+            if o.emission.iter().any(|e| *e != [0.0; 3]) {
+                continue;
+            }
+            for (x, y) in a.corner_radiance(i).iter().zip(b.corner_radiance(i)) {
+                d = d.max((f64::from(*x) - f64::from(*y)).abs());
+                scale = scale.max(f64::from(*y).abs());
+            }
+        }
+        println!(
+            "links {} vs {}, rays {} vs {}, max |ΔL| {d} (scale {scale})",
+            a.stats.links, b.stats.links, a.stats.shadow_rays, b.stats.shadow_rays
+        );
+        assert!(
+            d <= eps * scale,
+            "the cutoff moved radiance by {d} (scale {scale})"
+        );
+        assert!(
+            a.stats.links + a.stats.light_links < b.stats.links + b.stats.light_links,
+            "the cutoff saved no link"
+        );
+    }
+}
