@@ -22,8 +22,8 @@
 //!   ([`Transport::cluster_transfer`]); it refines above ε.
 //!
 //! Cluster links start over the whole animation. A refined one is split in time when one half of
-//! its interval has less than half the bound of the whole (an end moving away or coming close:
-//! the half-interval clusters are bounded by their own swept boxes, seed §3.3), else in space.
+//! its interval would then pass the oracle (an end moving away or coming close: the half-interval
+//! clusters are bounded by their own swept boxes, seed §3.3), else in space.
 //! Once both ends are faces, the receiver is taken over exactly the link's interval: its
 //! elements over that interval, split in time as needed (the contained surface duplicated).
 

@@ -590,11 +590,13 @@ impl Solver<'_> {
                 if !(err > self.eps || (err.is_nan() && b > 0.0)) {
                     return Verdict::Keep;
                 }
-                // Split in time where one half of the interval is much cheaper than the whole
-                // (an end that moves away, or comes close, during it): each half-interval
-                // cluster is bounded by its own swept box (seed §3.3).
+                // Split in time where that alone lets one half of the interval pass (an end that
+                // moves away, or comes close, during it): each half-interval cluster is bounded
+                // by its own swept box (seed §3.3). Otherwise split in space. (Splitting in time
+                // whenever one half's bound is below half the whole's cost 8 % more on SHELF,
+                // 20 frames, and saved nothing on ROBOTS.)
                 let low = f64::from(l.halves[0].min(l.halves[1]));
-                return if self.tr.can_split_time(l.interval) && low < 0.5 * l.light_err {
+                return if self.tr.can_split_time(l.interval) && rho * b * low <= self.eps {
                     Verdict::Time
                 } else {
                     Verdict::Space
