@@ -593,8 +593,8 @@ impl Solver<'_> {
                 // Split in time where that alone lets one half of the interval pass (an end that
                 // moves away, or comes close, during it): each half-interval cluster is bounded
                 // by its own swept box (seed §3.3). Otherwise split in space. (Splitting in time
-                // whenever one half's bound is below half the whole's cost 8 % more on SHELF,
-                // 20 frames, and saved nothing on ROBOTS.)
+                // whenever one half's bound is below half the whole's did no better: SHELF over
+                // 20 frames 48.6–58.5 CPU s against 54.2, ROBOTS over 40 frames 267 against 266.)
                 let low = f64::from(l.halves[0].min(l.halves[1]));
                 return if self.tr.can_split_time(l.interval) && rho * b * low <= self.eps {
                     Verdict::Time

@@ -363,9 +363,10 @@ fn random_scene(boxes: Vec<([f64; 3], [f64; 3], f64, f64)>) -> Scene {
 
 proptest! {
     // A fixed seed unless PROPTEST_RNG_SEED is set (scripts/long_tests.sh draws one): CI runs the
-    // same cases every time. Random seeds found a case this bound refutes with clustering on
-    // (three boxes, 36 faces, clustering forced at 0 faces: 7.4 % of the power lost; see
-    // docs/algorithm.md, clustering on small scenes), which CI would otherwise hit at random.
+    // same cases every time. A random seed once found a case this bound refuted with clustering
+    // on (three boxes, 36 faces: 7.4 % of the power lost, over the bound of 6 %); since the
+    // swept-box cluster bound it loses 3.0 %, and it is a test of its own
+    // (`clustered_three_boxes_balance_power`).
     #![proptest_config(ProptestConfig { cases: std::env::var("STHR_RANDOM_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(6), rng_seed: random_seed(), .. ProptestConfig::default() })]
 
     /// Random boxes inside a closed room: power balance, non-negative radiance with the box
