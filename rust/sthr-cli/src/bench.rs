@@ -1432,42 +1432,10 @@ fn bench_scene_strided(
         let nc = c.len() / frames.max(1) / 3;
         let ca = pick_list(&c, nc, &frames_a);
         let e = sthr::metrics::relative_errors(&ca, &ref_corners, frames_a.len());
-        let corner = ErrorStats {
-            l1_mean: mean(e.iter().map(|x| x.0)),
-            l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
-            l2_mean: mean(e.iter().map(|x| x.1)),
-            l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
-            flicker_mean: f64::NAN,
-            ..ErrorStats::default()
-        };
         let (jump_half, jump_max) = jumps(sol, &points, &weights, &grid, frames);
-        let s = sol.stats();
-        Row {
-            scene: label_short.clone(),
-            frames,
-            method: cfg.label.clone(),
-            order: s.order,
-            threshold: cfg.threshold,
-            min_area: cfg.min_area,
-            time_s: t,
-            refine_s: s.refine_seconds,
-            peak_mem_mb: s.peak_memory_mb,
-            model_mem_mb: (s.element_bytes + s.link_bytes) as f64 / 1e6,
-            elements: s.elements,
-            leaves: s.leaves,
-            links: s.links,
-            light_links: s.light_links,
-            rays: s.shadow_rays,
-            interactions: s.interactions,
-            iterations: s.iterations,
-            converged: s.converged,
-            grid: g,
-            corner,
-            jump_half,
-            jump_max,
-            threads: s.threads,
-            load_avg: load_avg(),
-        }
+        let mut row = strided_row(&label_short, frames, cfg, t, sol.stats(), g, &e);
+        (row.jump_half, row.jump_max) = (jump_half, jump_max);
+        row
     };
     if args.check_stride > 0 {
         // Cross-check: space-time at the reference threshold and floor, order --ref-order.
@@ -1506,46 +1474,12 @@ fn bench_scene_strided(
                 pair_flicker(a0, &b, r0, &ref_b, &weights);
             let c = gather_corners(&sa, &corner_objects, frames_a.len());
             let e = sthr::metrics::relative_errors(&c, &ref_corners, frames_a.len());
-            let corner = ErrorStats {
-                l1_mean: mean(e.iter().map(|x| x.0)),
-                l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
-                l2_mean: mean(e.iter().map(|x| x.1)),
-                l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
-                flicker_mean: f64::NAN,
-                ..ErrorStats::default()
-            };
-            let st = sa.stats();
             println!(
                 "   fbf threshold {}: {solved} of {frames} frames solved in {:.2} s, extrapolated to {t:.2} s",
                 cfg.threshold,
                 ta + tb
             );
-            let row = Row {
-                scene: label_short.clone(),
-                frames,
-                method: cfg.label.clone(),
-                order: st.order,
-                threshold: cfg.threshold,
-                min_area: cfg.min_area,
-                time_s: t,
-                refine_s: st.refine_seconds,
-                peak_mem_mb: st.peak_memory_mb,
-                model_mem_mb: (st.element_bytes + st.link_bytes) as f64 / 1e6,
-                elements: st.elements,
-                leaves: st.leaves,
-                links: st.links,
-                light_links: st.light_links,
-                rays: st.shadow_rays,
-                interactions: st.interactions,
-                iterations: st.iterations,
-                converged: st.converged,
-                grid: g,
-                corner,
-                jump_half: None,
-                jump_max: None,
-                threads: st.threads,
-                load_avg: load_avg(),
-            };
+            let row = strided_row(&label_short, frames, cfg, t, sa.stats(), g, &e);
             report_row(&row, &args.metric);
             sweep.push(row);
             continue;
@@ -1568,6 +1502,54 @@ fn bench_scene_strided(
     speedup_table(&label_short, &sweep, &args.metric, speedups);
     rows.extend(sweep);
     Ok(rows)
+}
+
+/// A sweep row of a strided bench: the run's statistics, its grid errors and its corner errors
+/// `e` (relative L1, L2 per reference frame); no jumps (the caller sets them where it has all
+/// frames).
+fn strided_row(
+    scene: &str,
+    frames: usize,
+    cfg: &Config,
+    time_s: f64,
+    s: &sthr::Stats,
+    grid: ErrorStats,
+    e: &[(f64, f64)],
+) -> Row {
+    let corner = ErrorStats {
+        l1_mean: mean(e.iter().map(|x| x.0)),
+        l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
+        l2_mean: mean(e.iter().map(|x| x.1)),
+        l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
+        flicker_mean: f64::NAN,
+        ..ErrorStats::default()
+    };
+    Row {
+        scene: scene.to_string(),
+        frames,
+        method: cfg.label.clone(),
+        order: s.order,
+        threshold: cfg.threshold,
+        min_area: cfg.min_area,
+        time_s,
+        refine_s: s.refine_seconds,
+        peak_mem_mb: s.peak_memory_mb,
+        model_mem_mb: (s.element_bytes + s.link_bytes) as f64 / 1e6,
+        elements: s.elements,
+        leaves: s.leaves,
+        links: s.links,
+        light_links: s.light_links,
+        rays: s.shadow_rays,
+        interactions: s.interactions,
+        iterations: s.iterations,
+        converged: s.converged,
+        grid,
+        corner,
+        jump_half: None,
+        jump_max: None,
+        threads: s.threads,
+        load_avg: load_avg(),
+    }
 }
 
 /// Read a little-endian float32 C-order .npy file: (shape, data).
