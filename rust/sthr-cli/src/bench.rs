@@ -779,14 +779,7 @@ fn measure(
             let c = gather_corners(sol, corner_objects, frames);
             let e = sthr::metrics::relative_errors(&c, rc, frames);
             let fl = sthr::metrics::flicker(&c, rc, frames);
-            ErrorStats {
-                l1_mean: mean(e.iter().map(|x| x.0)),
-                l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
-                l2_mean: mean(e.iter().map(|x| x.1)),
-                l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
-                flicker_mean: mean(fl.iter().copied()),
-                ..ErrorStats::default()
-            }
+            corner_stats(&e, mean(fl.iter().copied()))
         }
         None => ErrorStats {
             l1_mean: f64::NAN,
@@ -797,7 +790,34 @@ fn measure(
             ..ErrorStats::default()
         },
     };
-    let (jump_half, jump_max) = jumps(sol, points, weights, &grid, frames);
+    let mut row = run_row(scene, frames, cfg, time_s, s, g, corner);
+    (row.jump_half, row.jump_max) = jumps(sol, points, weights, &grid, frames);
+    row
+}
+
+/// Corner error statistics from per-frame (relative L1, relative L2) errors.
+fn corner_stats(e: &[(f64, f64)], flicker_mean: f64) -> ErrorStats {
+    ErrorStats {
+        l1_mean: mean(e.iter().map(|x| x.0)),
+        l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
+        l2_mean: mean(e.iter().map(|x| x.1)),
+        l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
+        flicker_mean,
+        ..ErrorStats::default()
+    }
+}
+
+/// A row of runs.csv from a run's statistics and its errors (no jumps: the caller sets them
+/// where it has every frame).
+fn run_row(
+    scene: &str,
+    frames: usize,
+    cfg: &Config,
+    time_s: f64,
+    s: &sthr::Stats,
+    grid: ErrorStats,
+    corner: ErrorStats,
+) -> Row {
     Row {
         scene: scene.to_string(),
         frames,
@@ -817,10 +837,10 @@ fn measure(
         interactions: s.interactions,
         iterations: s.iterations,
         converged: s.converged,
-        grid: g,
+        grid,
         corner,
-        jump_half,
-        jump_max,
+        jump_half: None,
+        jump_max: None,
         threads: s.threads,
         load_avg: load_avg(),
     }
@@ -1433,7 +1453,8 @@ fn bench_scene_strided(
         let ca = pick_list(&c, nc, &frames_a);
         let e = sthr::metrics::relative_errors(&ca, &ref_corners, frames_a.len());
         let (jump_half, jump_max) = jumps(sol, &points, &weights, &grid, frames);
-        let mut row = strided_row(&label_short, frames, cfg, t, sol.stats(), g, &e);
+        let corner = corner_stats(&e, f64::NAN);
+        let mut row = run_row(&label_short, frames, cfg, t, sol.stats(), g, corner);
         (row.jump_half, row.jump_max) = (jump_half, jump_max);
         row
     };
@@ -1479,7 +1500,8 @@ fn bench_scene_strided(
                 cfg.threshold,
                 ta + tb
             );
-            let row = strided_row(&label_short, frames, cfg, t, sa.stats(), g, &e);
+            let corner = corner_stats(&e, f64::NAN);
+            let row = run_row(&label_short, frames, cfg, t, sa.stats(), g, corner);
             report_row(&row, &args.metric);
             sweep.push(row);
             continue;
@@ -1502,54 +1524,6 @@ fn bench_scene_strided(
     speedup_table(&label_short, &sweep, &args.metric, speedups);
     rows.extend(sweep);
     Ok(rows)
-}
-
-/// A sweep row of a strided bench: the run's statistics, its grid errors and its corner errors
-/// `e` (relative L1, L2 per reference frame); no jumps (the caller sets them where it has all
-/// frames).
-fn strided_row(
-    scene: &str,
-    frames: usize,
-    cfg: &Config,
-    time_s: f64,
-    s: &sthr::Stats,
-    grid: ErrorStats,
-    e: &[(f64, f64)],
-) -> Row {
-    let corner = ErrorStats {
-        l1_mean: mean(e.iter().map(|x| x.0)),
-        l1_max: e.iter().map(|x| x.0).fold(0.0, f64::max),
-        l2_mean: mean(e.iter().map(|x| x.1)),
-        l2_max: e.iter().map(|x| x.1).fold(0.0, f64::max),
-        flicker_mean: f64::NAN,
-        ..ErrorStats::default()
-    };
-    Row {
-        scene: scene.to_string(),
-        frames,
-        method: cfg.label.clone(),
-        order: s.order,
-        threshold: cfg.threshold,
-        min_area: cfg.min_area,
-        time_s,
-        refine_s: s.refine_seconds,
-        peak_mem_mb: s.peak_memory_mb,
-        model_mem_mb: (s.element_bytes + s.link_bytes) as f64 / 1e6,
-        elements: s.elements,
-        leaves: s.leaves,
-        links: s.links,
-        light_links: s.light_links,
-        rays: s.shadow_rays,
-        interactions: s.interactions,
-        iterations: s.iterations,
-        converged: s.converged,
-        grid,
-        corner,
-        jump_half: None,
-        jump_max: None,
-        threads: s.threads,
-        load_avg: load_avg(),
-    }
 }
 
 /// Read a little-endian float32 C-order .npy file: (shape, data).
