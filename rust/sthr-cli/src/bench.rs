@@ -94,7 +94,8 @@ pub struct BenchArgs {
     pub threads: usize,
     /// Also write every run's grid samples (frames × points × 3, float32, points.csv order) as
     /// OUT/samples_<method>_o<order>_<threshold>.npy (the reference as samples_reference_….npy),
-    /// e.g. for per-object comparisons with an external reference (not with --ref-stride).
+    /// e.g. for per-object comparisons with an external reference; with --ref-stride, on the
+    /// reference's frames 0, K, 2K, … only (frames × points × 3 with frames = ⌈count / K⌉).
     #[arg(long)]
     pub save_samples: bool,
     /// Diagnostics: solve every run (and the reference) with lazy clustering off.
@@ -1396,6 +1397,7 @@ fn bench_scene_strided(
     let ref_b = sol_b
         .as_ref()
         .map_or_else(Vec::new, |s| sample_grid(s, &points, frames_b.len()));
+    save_samples(args, &ref_cfg, &ref_a, frames_a.len(), np)?;
     let st = sol_a.stats();
     let ref_row = Row {
         scene: label_short.clone(),
@@ -1485,6 +1487,7 @@ fn bench_scene_strided(
             let solved = frames_a.len() + frames_b.len();
             let t = (ta + tb) * frames as f64 / solved as f64;
             let a = sample_grid(&sa, &points, frames_a.len());
+            save_samples(args, cfg, &a, frames_a.len(), np)?;
             let mut g = grid_errors(&a, &ref_a, &weights, frames_a.len());
             let b = sb
                 .as_ref()
@@ -1509,6 +1512,16 @@ fn bench_scene_strided(
         let (sol, t) = run_solve(scene, cfg, args.threads)?;
         let row = measure_strided(cfg, &sol, t);
         report_row(&row, &args.metric);
+        if args.save_samples {
+            let grid = sample_grid(&sol, &points, frames);
+            save_samples(
+                args,
+                cfg,
+                &pick_list(&grid, np, &frames_a),
+                frames_a.len(),
+                np,
+            )?;
+        }
         push_series(
             series,
             &label_short,

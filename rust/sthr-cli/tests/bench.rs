@@ -4,6 +4,30 @@
 use std::collections::HashMap;
 use std::process::Command;
 
+/// (shape, data) of a little-endian float32 .npy file (version 1) as `sthr bench` writes it.
+fn read_npy(path: &std::path::Path) -> (Vec<usize>, Vec<f32>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    assert_eq!(&bytes[..8], b"\x93NUMPY\x01\x00", "{}", path.display());
+    let hlen = usize::from(u16::from_le_bytes([bytes[8], bytes[9]]));
+    let header = std::str::from_utf8(&bytes[10..10 + hlen]).expect("text header");
+    let dims = header
+        .split('(')
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .expect("a shape");
+    let shape = dims
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.parse().expect("a dimension"))
+        .collect();
+    let data = bytes[10 + hlen..]
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect();
+    (shape, data)
+}
+
 fn column(header: &[&str], name: &str) -> usize {
     header
         .iter()
@@ -124,7 +148,8 @@ fn bench_writes_runs_and_errors_shrink_with_the_threshold() {
 /// frame-by-frame run on the same frames, and only the time is extrapolated.
 #[test]
 fn strided_frame_by_frame_measures_the_same_errors() {
-    let run = |extra: &[&str], tag: &str| -> Vec<String> {
+    type Npy = (Vec<usize>, Vec<f32>);
+    let run = |extra: &[&str], tag: &str| -> (Vec<String>, [Npy; 2]) {
         let out = std::env::temp_dir().join(format!("sthr-bench-fbf-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
         let status = Command::new(env!("CARGO_BIN_EXE_sthr"))
@@ -161,11 +186,29 @@ fn strided_frame_by_frame_measures_the_same_errors() {
             String::from_utf8_lossy(&status.stderr)
         );
         let text = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+        let samples = ["samples_reference_o1_0.05.npy", "samples_fbf_o1_0.2.npy"]
+            .map(|f| read_npy(&out.join(f)));
         let _ = std::fs::remove_dir_all(&out);
-        text.lines().map(str::to_string).collect()
+        (text.lines().map(str::to_string).collect(), samples)
     };
-    let full = run(&[], "full");
-    let strided = run(&["--fbf-on-reference-frames"], "strided");
+    let (full, full_samples) = run(&["--save-samples"], "full");
+    let (strided, strided_samples) =
+        run(&["--fbf-on-reference-frames", "--save-samples"], "strided");
+    // --save-samples with --ref-stride 4 on 8 frames: the reference's frames 0 and 4 only, the
+    // same from the full run (picked) and from the run on those frames alone (solved).
+    for (a, b) in full_samples.iter().zip(&strided_samples) {
+        assert_eq!(a.0, b.0, "sample shapes");
+        assert_eq!(a.0.len(), 3);
+        assert_eq!((a.0[0], a.0[2]), (2, 3), "frames 0 and 4, three channels");
+        let worst =
+            a.1.iter()
+                .zip(&b.1)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+        assert!(worst <= 1e-6, "full and strided samples differ by {worst}");
+    }
+    let any_light = full_samples[1].1.iter().any(|&v| v > 0.0);
+    assert!(any_light, "the fbf samples are all zero");
     let header: Vec<&str> = full[0].split(',').collect();
     let row = |lines: &[String]| -> Vec<String> {
         let m = column(&header, "method");

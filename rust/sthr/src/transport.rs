@@ -301,15 +301,6 @@ pub struct Transport {
     pub interactions: AtomicU64,
 }
 
-/// A visibility query for a link whose shaft no geometry meets: every segment is clear.
-struct Clear;
-
-impl VisibilityAt for Clear {
-    fn visible(&self, _a: DVec3, _b: DVec3, _ignore: [(u32, u32); 2]) -> bool {
-        true
-    }
-}
-
 /// The objects that may block a link's shadow rays and the link's shaft (DESIGN.md §5).
 struct Occluders {
     shaft: Shaft,
@@ -2151,11 +2142,13 @@ impl Transport {
         // Static ends: the geometry is the same at every node (see [`NodeGeom`]); only the
         // shadow rays are cast again at each node, against the occluders of that time.
         let mut fixed_geom: Option<NodeGeom> = None;
+        // Static ends also see the same static occluders at every node: their verdicts are
+        // cast once and reused, and only the moving candidates in the shaft at t are tested
+        // per node ([`LinkRays`]).
+        let mut rays = LinkRays::new(self, occluders, all_static);
         for &(t, w) in &nodes {
             // None: nothing can block these rays; they are not cast (nor counted).
-            let snapshot = self.snapshot(t, occluders);
-            let clear = snapshot.is_none();
-            let vis: Box<dyn VisibilityAt + '_> = snapshot.unwrap_or_else(|| Box::new(Clear));
+            let snapshot = rays.begin(t);
             let fresh;
             let geom: &NodeGeom = if all_static {
                 fixed_geom.get_or_insert_with(|| self.node_geom(h, cl, k, l, t))
@@ -2189,7 +2182,8 @@ impl Transport {
                     for &j in &pg.top {
                         let e = c.members[j];
                         let ep = &self.patches[h.get(e).patch as usize];
-                        if vis.visible(
+                        if rays.visible(
+                            snapshot.as_deref(),
                             x,
                             geom.emit_at[j],
                             [(rpatch.object, rpatch.face), (ep.object, ep.face)],
@@ -2197,9 +2191,6 @@ impl Transport {
                             seen += pg.geos[j];
                         }
                         wsum += pg.geos[j];
-                    }
-                    if !clear {
-                        self.rays.fetch_add(pg.top.len() as u64, Ordering::Relaxed);
                     }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
@@ -2217,18 +2208,19 @@ impl Transport {
                     g_open += wt * geo;
                     if geo > 0.0 {
                         g += wt
-                            * self.point_to_element(
+                            * self.point_to_element_with(
                                 x,
                                 n,
                                 rp,
                                 fl,
                                 &el.region,
                                 el.patch,
-                                vis.as_ref(),
+                                &mut |a, b, ends| rays.visible(snapshot.as_deref(), a, b, ends),
                             );
                     }
                 }
             }
+            rays.end();
             // Oriented reception (immediate push, seed §3.5): each member's own irradiance E_i
             // (its centroid and normal against the emitter, without visibility, at most c) over
             // the mean Ē of the members; the mean visibility Ṽ = g/g_open comes from the shadow
