@@ -83,6 +83,15 @@ impl Trs {
     }
 }
 
+/// The bulge factor of [`RigidMotion::bounds_over`] between two samples: a point at distance r
+/// leaves the chord by at most r·(smax·θ²/8 + |Δs|·θ/2).
+fn pad_factor(p: &Trs, q: &Trs) -> f64 {
+    let theta = p.rotation.angle_between(q.rotation);
+    let smax = p.scale.abs().max(q.scale.abs()).max_element();
+    let ds = (p.scale - q.scale).abs().max_element();
+    smax * theta * theta / 8.0 + ds * theta / 2.0
+}
+
 /// Slerp along the shorter arc that also extrapolates for s outside [0, 1].
 fn slerp_extrapolating(a: DQuat, b: DQuat, s: f64) -> DQuat {
     let b = if a.dot(b) < 0.0 { -b } else { b };
@@ -102,6 +111,11 @@ pub struct RigidMotion {
     keys: Vec<Trs>,
     affines: Vec<DAffine3>,
     fps: f64,
+    /// A moving motion at the frame times f/fps, f = 0..=N: `at`, `trs_at`, and the rotation pad
+    /// factor smax·θ²/8 + |Δs|·θ/2 from frame f − 1 to f (0 for f = 0), exactly as
+    /// [`Self::bounds_over`] would compute them; it reads them here instead of evaluating the
+    /// motion at every frame of an interval again.
+    frames: Vec<(DAffine3, Trs, f64)>,
 }
 
 impl RigidMotion {
@@ -124,7 +138,25 @@ impl RigidMotion {
             keys.truncate(1);
         }
         let affines = keys.iter().map(Trs::to_affine).collect();
-        RigidMotion { keys, affines, fps }
+        let mut m = RigidMotion {
+            keys,
+            affines,
+            fps,
+            frames: Vec::new(),
+        };
+        if !m.is_static() {
+            let mut prev: Option<Trs> = None;
+            m.frames = (0..=m.keys.len())
+                .map(|f| {
+                    let t = f as f64 / m.fps;
+                    let trs = m.trs_at(t);
+                    let pad = prev.map_or(0.0, |p| pad_factor(&p, &trs));
+                    prev = Some(trs);
+                    (m.at(t), trs, pad)
+                })
+                .collect();
+        }
+        m
     }
 
     /// A motion that never moves.
@@ -186,22 +218,24 @@ impl RigidMotion {
     /// r·(1 − cos(θ/2)) ≤ r·θ²/8, and a scale change Δs adds at most r·|Δs|·θ/2.
     #[must_use]
     pub fn bounds_over(&self, lo: DVec3, hi: DVec3, ta: f64, tb: f64) -> (DVec3, DVec3) {
-        let mut times = vec![ta, tb];
+        // The sample times, each frame time tagged with its frame (for the per-frame cache).
+        let mut times: Vec<(f64, Option<usize>)> = vec![(ta, None), (tb, None)];
         if !self.is_static() {
             let fa = (ta * self.fps).ceil() as i64;
             let fb = (tb * self.fps).floor() as i64;
             for f in fa.max(0)..=fb {
-                times.push(f as f64 / self.fps);
+                let cached = usize::try_from(f).ok().filter(|&i| i < self.frames.len());
+                times.push((f as f64 / self.fps, cached));
             }
         }
-        times.sort_by(f64::total_cmp);
+        times.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut bmin = DVec3::splat(f64::INFINITY);
         let mut bmax = DVec3::splat(f64::NEG_INFINITY);
         let radius = lo.abs().max(hi.abs()).length();
         let mut pad: f64 = 0.0;
-        let mut prev: Option<Trs> = None;
-        for &t in &times {
-            let a = self.at(t);
+        let mut prev: Option<(Trs, Option<usize>)> = None;
+        for &(t, frame) in &times {
+            let a = frame.map_or_else(|| self.at(t), |f| self.frames[f].0);
             for c in 0..8 {
                 let p = DVec3::new(
                     if c & 1 == 0 { lo.x } else { hi.x },
@@ -213,14 +247,15 @@ impl RigidMotion {
                 bmax = bmax.max(w);
             }
             if !self.is_static() {
-                let trs = self.trs_at(t);
-                if let Some(p) = prev {
-                    let theta = p.rotation.angle_between(trs.rotation);
-                    let smax = p.scale.abs().max(trs.scale.abs()).max_element();
-                    let ds = (p.scale - trs.scale).abs().max_element();
-                    pad = pad.max(radius * (smax * theta * theta / 8.0 + ds * theta / 2.0));
+                let trs = frame.map_or_else(|| self.trs_at(t), |f| self.frames[f].1);
+                if let Some((p, pf)) = prev {
+                    let factor = match (pf, frame) {
+                        (Some(i), Some(j)) if j == i + 1 => self.frames[j].2,
+                        _ => pad_factor(&p, &trs),
+                    };
+                    pad = pad.max(radius * factor);
                 }
-                prev = Some(trs);
+                prev = Some((trs, frame));
             }
         }
         (bmin - DVec3::splat(pad), bmax + DVec3::splat(pad))
@@ -278,6 +313,60 @@ mod tests {
         );
         assert!((m.at(0.25).translation.z - 1.5).abs() < 1e-12);
         assert!((m.at(0.75).translation.z - 2.5).abs() < 1e-12);
+    }
+
+    /// The per-frame cache changes no bit of a swept box: a copy without it (every frame
+    /// evaluated again, the code path before the cache) gives the same boxes over intervals
+    /// that start and end on frames, between frames and past the last frame.
+    #[test]
+    fn cached_frames_give_the_same_bounds() {
+        let mats: Vec<Matrix4> = (0..30)
+            .map(|i| {
+                let f = i as f64;
+                let a = DAffine3::from_scale_rotation_translation(
+                    DVec3::new(1.0 + 0.01 * f, 1.0, 0.9),
+                    DQuat::from_euler(glam::EulerRot::XYZ, 0.2 * f.sin(), 0.07 * f, 0.5),
+                    DVec3::new(0.1 * f, f.cos(), 0.0),
+                );
+                let mut mm = IDENTITY;
+                for r in 0..3 {
+                    for c in 0..3 {
+                        mm[r][c] = a.matrix3.col(c)[r];
+                    }
+                    mm[r][3] = a.translation[r];
+                }
+                mm
+            })
+            .collect();
+        let m = RigidMotion::from_matrices(&mats, 25.0);
+        assert_eq!(m.frames.len(), 31);
+        let mut bare = m.clone();
+        bare.frames.clear();
+        let (lo, hi) = (DVec3::new(-0.3, -0.1, 0.0), DVec3::new(0.2, 0.4, 1.1));
+        let duration = 30.0 / 25.0;
+        for (a, b) in [
+            (0.0, duration),
+            (0.0, 0.5 * duration),
+            (0.013, 0.77),
+            (0.4, 0.4 + 1e-3),
+        ] {
+            assert_eq!(
+                m.bounds_over(lo, hi, a, b),
+                bare.bounds_over(lo, hi, a, b),
+                "[{a}, {b}]"
+            );
+        }
+        for k in 0..64u32 {
+            let (a, b) = (
+                f64::from(k) / 64.0 * duration,
+                f64::from(k + 1) / 64.0 * duration,
+            );
+            assert_eq!(
+                m.bounds_over(lo, hi, a, b),
+                bare.bounds_over(lo, hi, a, b),
+                "[{a}, {b}]"
+            );
+        }
     }
 
     #[test]

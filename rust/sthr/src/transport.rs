@@ -2092,8 +2092,8 @@ impl Transport {
         } else {
             h.get(l).area
         };
-        let box_bound = |iv: Interval| {
-            let (a, b) = (node_box(k, iv), node_box(l, iv));
+        // The bound from the two ends' boxes swept over an interval.
+        let bound_from = |(a, b): ((DVec3, DVec3), (DVec3, DVec3))| {
             let gap = (a.0 - b.1).max(b.0 - a.1).max(DVec3::ZERO).length();
             let radius = 0.5 * (b.1 - b.0).length();
             let g = if gap > 0.0 {
@@ -2103,22 +2103,21 @@ impl Transport {
             };
             (g, gap < radius)
         };
-        let (g_box, near) = box_bound(iv);
+        let boxes_over = |iv: Interval| (node_box(k, iv), node_box(l, iv));
+        // Swept boxes cost a transform per frame of the interval: computed once per interval.
+        let ends_box = boxes_over(iv);
+        let (g_box, near) = bound_from(ends_box);
         let halves_box = if all_static || !self.can_split_time(iv) {
             [(g_box, near); 2]
         } else {
             let [a, b] = iv.children();
-            [box_bound(a), box_bound(b)]
+            [bound_from(boxes_over(a)), bound_from(boxes_over(b))]
         };
         // The shaft between the two ends' boxes (DESIGN.md §5): its candidate occluders decide
         // whether the kernel is time-constant, and shadow rays are tested against them only.
         let occluders = (self.shaft_culling || self.skip_constant).then(|| {
             let none = (u32::MAX, u32::MAX);
-            self.candidates(
-                Shaft::new(node_box(k, iv), node_box(l, iv)),
-                iv,
-                [none, none],
-            )
+            self.candidates(Shaft::new(ends_box.0, ends_box.1), iv, [none, none])
         });
         let constant = self.clock.fixed.is_some()
             || (self.skip_constant
