@@ -83,6 +83,18 @@ impl Trs {
     }
 }
 
+/// The row-major matrix of an affine map.
+fn matrix4_of(a: &DAffine3) -> Matrix4 {
+    let mut mm = IDENTITY;
+    for r in 0..3 {
+        for c in 0..3 {
+            mm[r][c] = a.matrix3.col(c)[r];
+        }
+        mm[r][3] = a.translation[r];
+    }
+    mm
+}
+
 /// The bulge factor of [`RigidMotion::bounds_over`] between two samples: a point at distance r
 /// leaves the chord by at most r·(smax·θ²/8 + |Δs|·θ/2).
 fn pad_factor(p: &Trs, q: &Trs) -> f64 {
@@ -162,14 +174,7 @@ impl RigidMotion {
     /// A motion that never moves.
     #[must_use]
     pub fn fixed(m: DAffine3) -> Self {
-        let mut mm = IDENTITY;
-        for r in 0..3 {
-            for c in 0..3 {
-                mm[r][c] = m.matrix3.col(c)[r];
-            }
-            mm[r][3] = m.translation[r];
-        }
-        Self::from_matrices(&[mm], 1.0)
+        Self::from_matrices(&[matrix4_of(&m)], 1.0)
     }
 
     /// True when the object does not move at all.
@@ -328,14 +333,7 @@ mod tests {
                     DQuat::from_euler(glam::EulerRot::XYZ, 0.2 * f.sin(), 0.07 * f, 0.5),
                     DVec3::new(0.1 * f, f.cos(), 0.0),
                 );
-                let mut mm = IDENTITY;
-                for r in 0..3 {
-                    for c in 0..3 {
-                        mm[r][c] = a.matrix3.col(c)[r];
-                    }
-                    mm[r][3] = a.translation[r];
-                }
-                mm
+                matrix4_of(&a)
             })
             .collect();
         let m = RigidMotion::from_matrices(&mats, 25.0);
@@ -375,14 +373,7 @@ mod tests {
             .map(|i| {
                 let a = DAffine3::from_rotation_z(i as f64 * 0.9)
                     * DAffine3::from_translation(DVec3::new(1.0, 0.0, 0.0));
-                let mut mm = IDENTITY;
-                for r in 0..3 {
-                    for c in 0..3 {
-                        mm[r][c] = a.matrix3.col(c)[r];
-                    }
-                    mm[r][3] = a.translation[r];
-                }
-                mm
+                matrix4_of(&a)
             })
             .collect();
         let m = RigidMotion::from_matrices(&mats, 1.0);
