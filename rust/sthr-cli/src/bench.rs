@@ -1442,7 +1442,8 @@ fn bench_scene_strided(
         );
     }
     drop((sol_a, sol_b));
-    let measure_strided = |cfg: &Config, sol: &Solution, t: f64| -> Row {
+    // The row of a space-time run, and its samples on the reference's frames.
+    let measure_strided = |cfg: &Config, sol: &Solution, t: f64| -> (Row, Vec<f32>) {
         let grid = sample_grid(sol, &points, frames);
         let a = pick_list(&grid, np, &frames_a);
         let mut g = grid_errors(&a, &ref_a, &weights, frames_a.len());
@@ -1458,7 +1459,7 @@ fn bench_scene_strided(
         let corner = corner_stats(&e, f64::NAN);
         let mut row = run_row(&label_short, frames, cfg, t, sol.stats(), g, corner);
         (row.jump_half, row.jump_max) = (jump_half, jump_max);
-        row
+        (row, a)
     };
     if args.check_stride > 0 {
         // Cross-check: space-time at the reference threshold and floor, order --ref-order.
@@ -1469,7 +1470,7 @@ fn bench_scene_strided(
             ..ref_cfg.clone()
         };
         let (sol, t) = run_solve(scene, &check, args.threads)?;
-        let row = measure_strided(&check, &sol, t);
+        let (row, _) = measure_strided(&check, &sol, t);
         report_row(&row, &args.metric);
         rows.push(row);
     }
@@ -1510,18 +1511,9 @@ fn bench_scene_strided(
             continue;
         }
         let (sol, t) = run_solve(scene, cfg, args.threads)?;
-        let row = measure_strided(cfg, &sol, t);
+        let (row, samples) = measure_strided(cfg, &sol, t);
         report_row(&row, &args.metric);
-        if args.save_samples {
-            let grid = sample_grid(&sol, &points, frames);
-            save_samples(
-                args,
-                cfg,
-                &pick_list(&grid, np, &frames_a),
-                frames_a.len(),
-                np,
-            )?;
-        }
+        save_samples(args, cfg, &samples, frames_a.len(), np)?;
         push_series(
             series,
             &label_short,
