@@ -106,6 +106,11 @@ pub struct BenchArgs {
     /// is added to each run's time.
     #[arg(long)]
     pub final_gather: bool,
+    /// With --final-gather: how far the gather reads refined emitters below their mean, as a
+    /// fraction of ε·scale (`Settings::gather_tolerance`; 0 = down to their leaves, 1e30 = each
+    /// link's emitter as its mean)
+    #[arg(long, default_value_t = Settings::default().gather_tolerance)]
+    pub gather_tolerance: f64,
 }
 
 /// Reference method.
@@ -283,6 +288,8 @@ static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
 static CLUSTERING: Mutex<bool> = Mutex::new(true);
 /// `--final-gather` for every solve of this call.
 static FINAL_GATHER: Mutex<bool> = Mutex::new(false);
+/// `--gather-tolerance` for every solve of the run.
+static GATHER_TOLERANCE: Mutex<f64> = Mutex::new(0.01);
 /// Seconds spent in final gathers since the last solve started (added to that run's time).
 static GATHER_SECONDS: Mutex<f64> = Mutex::new(0.0);
 
@@ -293,6 +300,9 @@ static GATHER_SECONDS: Mutex<f64> = Mutex::new(0.0);
 pub fn run(args: &BenchArgs) -> Result<()> {
     if let Ok(mut g) = FINAL_GATHER.lock() {
         *g = args.final_gather;
+    }
+    if let Ok(mut g) = GATHER_TOLERANCE.lock() {
+        *g = args.gather_tolerance;
     }
     if let Ok(mut g) = CLUSTERING.lock() {
         *g = !args.no_clustering;
@@ -707,11 +717,15 @@ fn report_row(r: &Row, metric: &str) {
 fn run_solve(scene: &Scene, cfg: &Config, threads: usize) -> Result<(Solution, f64)> {
     let clustering = CLUSTERING.lock().map_or(true, |g| *g);
     let final_gather = FINAL_GATHER.lock().is_ok_and(|g| *g);
+    let gather_tolerance = GATHER_TOLERANCE
+        .lock()
+        .map_or(Settings::default().gather_tolerance, |g| *g);
     if let Ok(mut g) = GATHER_SECONDS.lock() {
         *g = 0.0;
     }
     let settings = Settings {
         final_gather,
+        gather_tolerance,
         method: cfg.method,
         order: cfg.order,
         threshold: cfg.threshold,

@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 19] = [
+pub(crate) const FIELDS: [&str; 20] = [
     "method",
     "order",
     "threshold",
@@ -28,6 +28,7 @@ pub(crate) const FIELDS: [&str; 19] = [
     "skip_constant_kernels",
     "shaft_culling",
     "final_gather",
+    "gather_tolerance",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -109,6 +110,7 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
         "threshold" => s.threshold = real(name, value)?,
         "min_area_fraction" => s.min_area_fraction = real(name, value)?,
         "transfer_cutoff" => s.transfer_cutoff = real(name, value)?,
+        "gather_tolerance" => s.gather_tolerance = real(name, value)?,
         "max_iterations" => s.max_iterations = count(py, name, value)?,
         "tolerance" => s.tolerance = real(name, value)?,
         "space_points" => s.space_points = count(py, name, value)?,
@@ -426,6 +428,17 @@ impl PySettings {
     #[setter]
     fn set_final_gather(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "final_gather", v)
+    }
+
+    /// How far the final gather reads refined emitters below their mean, as a fraction of
+    /// ε·scale (0 = down to their leaves; default 0.01).
+    #[getter]
+    fn gather_tolerance(&self) -> f64 {
+        self.inner.gather_tolerance
+    }
+    #[setter]
+    fn set_gather_tolerance(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "gather_tolerance", v)
     }
 
     /// Lazy clustering (seed §3.3, §3.5; default on).

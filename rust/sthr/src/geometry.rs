@@ -266,6 +266,54 @@ impl PlacedFace {
     }
 }
 
+/// The part of a convex polygon in front of the plane through x with normal n, n·(y − x) ≥ 0,
+/// when the plane cuts it (some vertex strictly in front and some strictly behind); `None`
+/// when the polygon lies on one side. A receiver point sees only that part of an emitter, so
+/// visibility sampled on the whole polygon can miss it entirely: a box standing on a large
+/// floor element sees the strip of floor in front of each side face, and all of the floor
+/// element's Gauss points may lie behind the face.
+#[must_use]
+pub fn front_part(poly: &[DVec3], x: DVec3, n: DVec3) -> Option<Vec<DVec3>> {
+    // Vertices within 1e-9 of the polygon's size of the plane count as on it: a wall's plane
+    // through the floor's edge must not "cut" the floor by rounding (far from the origin,
+    // n·(p − x) of such a vertex is ±1e-12 rather than 0).
+    let first = *poly.first()?;
+    let size = poly
+        .iter()
+        .map(|p| (*p - first).length())
+        .fold(0.0, f64::max);
+    let tol = 1e-9 * size;
+    let front = poly.iter().any(|p| n.dot(*p - x) > tol);
+    let behind = poly.iter().any(|p| n.dot(*p - x) < -tol);
+    if !(front && behind) {
+        return None;
+    }
+    let mut out = Vec::with_capacity(poly.len() + 1);
+    clip_to_halfspace(poly, x, n, &mut out);
+    (out.len() >= 3).then_some(out)
+}
+
+/// Sample points of a convex polygon from a triangle rule applied to each triangle of its fan
+/// (p₀, pᵢ, pᵢ₊₁), with weights w·Aᵢ/A so that they sum to 1 over the polygon.
+#[must_use]
+pub fn polygon_samples(poly: &[DVec3], rule: &Rule2) -> Vec<(DVec3, f64)> {
+    let mut out = Vec::with_capacity(rule.points.len() * poly.len().saturating_sub(2));
+    let areas: Vec<f64> = (1..poly.len().saturating_sub(1))
+        .map(|i| 0.5 * (poly[i] - poly[0]).cross(poly[i + 1] - poly[0]).length())
+        .collect();
+    let total: f64 = areas.iter().sum();
+    if total <= 0.0 || !total.is_finite() {
+        return out;
+    }
+    for (i, a) in areas.iter().enumerate() {
+        let (e1, e2) = (poly[i + 1] - poly[0], poly[i + 2] - poly[0]);
+        for (uv, w) in rule.points.iter().zip(&rule.weights) {
+            out.push((poly[0] + uv[0] * e1 + uv[1] * e2, w * a / total));
+        }
+    }
+    out
+}
+
 /// Clip a polygon to the half-space n·(y − x) ≥ 0 (Sutherland–Hodgman). At most 8 vertices out.
 fn clip_to_halfspace(poly: &[DVec3], x: DVec3, n: DVec3, out: &mut Vec<DVec3>) {
     out.clear();
@@ -371,5 +419,32 @@ mod tests {
             let a: f64 = r.split4().iter().map(|c| pf.region_area(c)).sum();
             assert!((a - pf.region_area(&r)).abs() < 1e-14);
         }
+    }
+
+    /// A plane cutting a unit square at y = 0.3 keeps the 1 × 0.7 part in front; the fan's
+    /// samples carry weights summing to 1, lie in that part, and integrate y exactly (the
+    /// Duffy rule of order 2 is exact to degree 2 on each triangle): ∫ y dA / A = 0.65.
+    #[test]
+    fn front_part_and_its_samples() {
+        let sq = [
+            DVec3::ZERO,
+            DVec3::new(1.0, 0.0, 0.0),
+            DVec3::new(1.0, 1.0, 0.0),
+            DVec3::new(0.0, 1.0, 0.0),
+        ];
+        let x = DVec3::new(0.5, 0.3, 0.2);
+        let part = front_part(&sq, x, DVec3::Y).expect("the plane cuts the square");
+        let samples = polygon_samples(&part, &crate::quadrature::triangle_rule(2));
+        let w: f64 = samples.iter().map(|s| s.1).sum();
+        assert!((w - 1.0).abs() < 1e-12, "{w}");
+        assert!(samples
+            .iter()
+            .all(|(p, _)| p.y >= 0.3 - 1e-12 && p.y <= 1.0 + 1e-12));
+        let mean_y: f64 = samples.iter().map(|(p, w)| w * p.y).sum();
+        assert!((mean_y - 0.65).abs() < 1e-12, "{mean_y}");
+        // A plane that does not cut the polygon leaves it whole (None).
+        assert!(front_part(&sq, DVec3::new(0.0, -0.1, 0.0), DVec3::Y).is_none());
+        assert!(front_part(&sq, DVec3::new(0.0, 1.1, 0.0), DVec3::Y).is_none());
+        assert!(front_part(&sq, x, DVec3::Z).is_none());
     }
 }

@@ -26,6 +26,9 @@ pub struct Part {
     pub gather_links: Vec<GatherLink>,
     /// Whether the links were kept (`Settings::final_gather`).
     pub final_gather: bool,
+    /// The final gather's descent tolerance, `Settings::gather_tolerance` × ε·scale (radiance
+    /// units; see [`Transport::point_from_subtree`]).
+    pub gather_eps: f64,
 }
 
 /// A link kept for the final gather: its receiver, its source and the value it gathered over
@@ -124,7 +127,10 @@ impl Solution {
     /// B(x, t) = B_leaf(t) + ρ Σ_links [B_l(t) F(x → P_l, t) V − Σ_i λ_i Φ_i(t)]
     ///
     /// (for a light link, its gathered value at x with one shadow ray in place of
-    /// B_l F V), where λ is what the link gathered over its receiver: the piecewise-constant
+    /// B_l F V; for an emitter element with children, B_l F V is read through its subtree
+    /// where its detail matters at x, `Settings::gather_tolerance` and
+    /// [`Transport::point_from_subtree`]), where λ is what the link gathered over its
+    /// receiver: the piecewise-constant
     /// element mean is replaced by the point value of the same links, so shadow and light edges
     /// inside a leaf are resolved where the output is sampled (seed §4 outputs at points; the
     /// classic final gather of a radiosity solution). Links with a cluster at either end keep
@@ -152,6 +158,8 @@ impl Solution {
         let placed = tr.place(patch, t);
         let (x, n) = (placed.point(uv), placed.normal);
         let rho = tr.patches[patch as usize].rho;
+        let rho_max = rho.iter().copied().fold(0.0, f64::max);
+        let tol = part.gather_eps;
         let vis = crate::visibility::Visibility::at(&tr.visibility, t);
         let inside = |iv| {
             let (a, z) = tr.clock.bounds(iv);
@@ -168,8 +176,7 @@ impl Solution {
                 let point = match g.source {
                     crate::solve::Source::Element(e) => {
                         if inside(h.get(e).interval) {
-                            let f = tr.point_from_element(h, patch, x, n, e, t, &*vis);
-                            tr.eval(h, e, t).map(|v| v * f)
+                            tr.point_from_subtree(h, patch, x, n, e, t, &*vis, tol, rho_max)
                         } else {
                             [0.0; 3]
                         }

@@ -70,6 +70,13 @@ pub struct Settings {
     /// point's leaf and of its ancestors is evaluated at the point itself instead of over the
     /// element. Costs the links' memory (≈ 90 bytes each) until the solution is dropped.
     pub final_gather: bool,
+    /// How far the final gather descends into an emitter's refined subtree, as a fraction of
+    /// the absolute threshold ε·scale: an emitter element is read as its mean where
+    /// ρ F(x → element) ΔB ≤ this × ε·scale (ΔB: how far its children stray from the mean),
+    /// and through its children otherwise ([`crate::transport::Transport::point_from_subtree`]).
+    /// 0 reads every emitter down to its leaves; a huge value reads each link's emitter as its
+    /// mean.
+    pub gather_tolerance: f64,
 }
 
 impl Default for Settings {
@@ -94,6 +101,7 @@ impl Default for Settings {
             skip_constant_kernels: true,
             shaft_culling: true,
             final_gather: false,
+            gather_tolerance: 0.01,
         }
     }
 }
@@ -166,6 +174,13 @@ impl Settings {
                 "transfer_cutoff",
                 self.transfer_cutoff.to_string(),
                 "must lie in [0, 1]",
+            );
+        }
+        if !(self.gather_tolerance.is_finite() && self.gather_tolerance >= 0.0) {
+            return bad(
+                "gather_tolerance",
+                self.gather_tolerance.to_string(),
+                "must be finite and ≥ 0",
             );
         }
         if self.max_iterations == 0 || self.max_iterations > 100_000 {

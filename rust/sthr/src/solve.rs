@@ -303,6 +303,7 @@ fn solve_clock(
             hierarchy: s.h,
             gather_links,
             final_gather: settings.final_gather,
+            gather_eps: settings.gather_tolerance * s.eps,
         },
         stats,
     ))

@@ -11,7 +11,7 @@
 
 use crate::basis::{phi, Coeffs, Interval, Mat, MAX_ORDER};
 use crate::geometry::{point_to_polygon, Patch, PlacedFace, Region};
-use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
+use crate::hierarchy::{Children, ElemId, Hierarchy, Rgb, ZERO};
 use crate::motion::RigidMotion;
 use crate::quadrature::{gauss_legendre, square_rule, triangle_rule, Rule1, Rule2};
 use crate::scene::{LightKind, Scene};
@@ -1026,8 +1026,20 @@ impl Transport {
             &self.patches[emit_patch as usize],
         );
         let ignore = [(rp.object, rp.face), (ep.object, ep.face)];
+        // Where the receiver's tangent plane cuts the emitter, only the part in front of it
+        // carries F, so that part is sampled (the whole region's points may all lie behind).
+        let cut = if rp.two_sided {
+            None
+        } else {
+            let (poly, count) = emitter.polygon(region);
+            crate::geometry::front_part(&poly[..count], x, n)
+        };
+        let samples: Vec<(DVec3, f64)> = match &cut {
+            Some(part) => crate::geometry::polygon_samples(part, &self.tri_vis),
+            None => emitter.sample_points(region, rule).collect(),
+        };
         let (mut seen_k, mut total_k, mut seen_w) = (0.0, 0.0, 0.0);
-        for (y, w) in emitter.sample_points(region, rule) {
+        for (y, w) in samples {
             let d = y - x;
             let r2 = d.length_squared();
             let cos_x = if rp.two_sided {
@@ -1302,6 +1314,70 @@ impl Transport {
         let el = h.get(l);
         let fl = self.place(el.patch, t);
         self.point_to_element(x, n, recv_patch, &fl, &el.region, el.patch, vis)
+    }
+
+    /// Final gather through an emitter's subtree: the radiance element `l` and its
+    /// descendants send to point x (normal n) of patch `recv_patch` at time t,
+    ///
+    /// G(x, l) = B_l(t) F(x → P_l) V(x, P_l)        when ρ_max F(x → P_l) ΔB_l(t) ≤ tol,
+    /// G(x, l) = Σ_c G(x, c)                          over l's space children otherwise,
+    ///
+    /// where ΔB_l(t) = maxᶜ |B_c(t) − B_l(t)| is how far l's children stray from its mean (a
+    /// time split descends into the half holding t). The link that reads l was accepted by the
+    /// oracle for l's mean over its whole receiver; at one point, a refined emitter's detail
+    /// matters where it subtends much (a floor element under a lamp seen from the box standing
+    /// on it), and this reads that detail wherever the point-to-element factor makes it
+    /// exceed `tol`. `tol = ∞` gives `B_l F V` (the element's mean).
+    #[allow(clippy::too_many_arguments)]
+    #[must_use]
+    pub fn point_from_subtree(
+        &self,
+        h: &Hierarchy,
+        recv_patch: u32,
+        x: DVec3,
+        n: DVec3,
+        l: ElemId,
+        t: f64,
+        vis: &dyn VisibilityAt,
+        tol: f64,
+        rho_max: f64,
+    ) -> [f64; 3] {
+        let el = h.get(l);
+        match el.children {
+            Children::Time(ids) => {
+                let c = ids[el.interval.child_of(t, self.clock.duration)];
+                return self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+            }
+            Children::Space(ids) if tol.is_finite() => {
+                let fl = self.place(el.patch, t);
+                let f0 = self.unoccluded_factor(x, n, recv_patch, &fl, &el.region, el.patch);
+                if f0 <= 0.0 {
+                    return [0.0; 3];
+                }
+                let b = self.eval(h, l, t);
+                let spread = ids
+                    .iter()
+                    .map(|&c| {
+                        let bc = self.eval(h, c, t);
+                        (0..3).map(|ch| (bc[ch] - b[ch]).abs()).fold(0.0, f64::max)
+                    })
+                    .fold(0.0, f64::max);
+                if rho_max * f0 * spread > tol {
+                    let mut out = [0.0; 3];
+                    for c in ids {
+                        let g =
+                            self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+                        for ch in 0..3 {
+                            out[ch] += g[ch];
+                        }
+                    }
+                    return out;
+                }
+            }
+            _ => {}
+        }
+        let f = self.point_from_element(h, recv_patch, x, n, l, t, vis);
+        self.eval(h, l, t).map(|v| v * f)
     }
 
     /// Final gather: light `li`'s gathered value (irradiance over π, per channel) at point x

@@ -121,3 +121,131 @@ fn final_gather_resolves_a_spot_cone_edge() {
         assert!((g - expect).abs() < 1e-9, "d = {d}: {g} vs {expect}");
     }
 }
+
+/// ∫ cosθₓ cosθ_y / (π r²) dA over the floor strip [−1, 1] × [−1, y₀] (z = 0) seen from x =
+/// (0, y₀, h) with normal −y: a 2000 × 400 midpoint rule (the integrand is smooth there, r ≥ h;
+/// the rule's relative error is below 1e-6).
+fn strip_factor(y0: f64, h: f64) -> f64 {
+    let (nx, ny) = (2000, 400);
+    let (dx, dy) = (2.0 / nx as f64, (y0 + 1.0) / ny as f64);
+    let mut f = 0.0;
+    for i in 0..nx {
+        let px = -1.0 + (i as f64 + 0.5) * dx;
+        for j in 0..ny {
+            let py = -1.0 + (j as f64 + 0.5) * dy;
+            let (ry, r2) = (y0 - py, px * px + (y0 - py).powi(2) + h * h);
+            f += (ry / r2.sqrt()) * (h / r2.sqrt()) / (PI * r2) * dx * dy;
+        }
+    }
+    f
+}
+
+/// A box standing near the front edge of a large emitting floor (one element: Lₑ = 1, ρ = 0):
+/// its front face (ρ = 0.5, normal −y) sees only the strip of floor in front of it, and all of
+/// the floor element's visibility points lie behind the face, where the box itself blocks every
+/// ray. The gather must still give B = ρ F(x → strip) exactly at the face's centre (before the
+/// visibility was sampled on the part of the emitter in front of the receiver's plane, it gave
+/// 0: a box face next to a floor saw nothing of it; on the Cornell clip such faces came out
+/// 5× too dark).
+#[test]
+fn a_face_standing_on_an_emitter_sees_the_strip_in_front() {
+    let y0 = -0.9;
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "floor",
+        sthr::scenes::quad_mesh([
+            [-1.0, -1.0, 0.0],
+            [1.0, -1.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [-1.0, 1.0, 0.0],
+        ]),
+        [0.0; 3],
+        [1.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "box",
+        sthr::scenes::box_mesh([-0.125, y0, 0.0], [0.125, y0 + 0.25, 0.25], false),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let settings = Settings {
+        threshold: 10.0 - 1e-9,
+        final_gather: true,
+        ..Settings::default()
+    };
+    let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+    let expect = 0.5 * strip_factor(y0, 0.125);
+    // Face 2 of box_mesh is the −y face; its centre is (0, y₀, 0.125).
+    let g = sol.gathered_at(1, 2, [0.5, 0.5], 0).expect("links kept")[0];
+    assert!(
+        (g - expect).abs() < 1e-4 * expect,
+        "gathered {g}, exact {expect}"
+    );
+}
+
+/// A spot light pointing down near one end of a floor (ρ = 0.5; its pool, radius 0.29, is all
+/// the light there is) and a wall at the other end (ρ = 0.5), which it does not reach: the
+/// floor is refined under the light, and the wall's link to it is accepted at the floor's mean.
+/// Read through the floor's subtree (gather tolerance 0), a wall point's value is much closer
+/// to a converged solve's than when the link's emitter is read as its mean (tolerance ∞),
+/// which sees the bright pool under the light as if it were spread over the whole floor.
+#[test]
+fn the_gather_reads_a_refined_emitter_through_its_leaves() {
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "floor",
+        sthr::scenes::quad_mesh([
+            [0.0, 0.0, 0.0],
+            [2.0, 0.0, 0.0],
+            [2.0, 1.0, 0.0],
+            [0.0, 1.0, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "wall",
+        sthr::scenes::quad_mesh([
+            [2.0, 0.0, 0.0],
+            [2.0, 0.0, 1.0],
+            [2.0, 1.0, 1.0],
+            [2.0, 1.0, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.lights.push(Light {
+        name: "lamp".into(),
+        kind: LightKind::Spot {
+            cone_angle: 60f64.to_radians(),
+            blend: 0.0,
+        },
+        position: vec![[0.3, 0.5, 0.5]],
+        direction: vec![[0.0, 0.0, -1.0]],
+        color: vec![[1.0; 3]],
+        intensity: vec![1.0],
+    });
+    let at = |threshold: f64, gather_tolerance: f64| {
+        let settings = Settings {
+            threshold,
+            gather_tolerance,
+            final_gather: true,
+            ..Settings::default()
+        };
+        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+        let g = sol.gathered_at(1, 0, [0.5, 0.5], 0).expect("links kept")[0];
+        (g, sol.stats.elements)
+    };
+    let (reference, fine) = at(0.01, 0.0);
+    let (mean, coarse) = at(0.3, 1e30);
+    let (leaves, _) = at(0.3, 0.0);
+    assert!(coarse < fine, "{coarse} vs {fine} elements");
+    assert!(
+        (leaves - reference).abs() < 0.25 * (mean - reference).abs(),
+        "through the leaves {leaves}, as the mean {mean}, converged {reference}"
+    );
+}
