@@ -35,6 +35,7 @@ class _SettingsDict(TypedDict):
     skip_constant_kernels: bool
     shaft_culling: bool
     final_gather: bool
+    gather_tolerance: float
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -160,6 +161,7 @@ class Settings:
     skip_constant_kernels: bool
     shaft_culling: bool
     final_gather: bool
+    gather_tolerance: float
 
     def __init__(
         self,
@@ -183,6 +185,7 @@ class Settings:
         skip_constant_kernels: bool = ...,
         shaft_culling: bool = ...,
         final_gather: bool = ...,
+        gather_tolerance: float = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

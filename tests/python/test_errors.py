@@ -225,6 +225,8 @@ def test_missing_file_is_scene_io_error(tmp_path):
         ({"memory_budget_mb": 0.0}, "memory_budget_mb"),
         ({"method": "fastest"}, "method"),
         ({"threads": -1}, "threads"),
+        ({"gather_tolerance": -0.1}, "gather_tolerance"),
+        ({"gather_tolerance": float("inf")}, "gather_tolerance"),
     ],
 )
 def test_bad_settings(kwargs, setting):

@@ -288,6 +288,8 @@ static CURRENT: Mutex<Option<Arc<Progress>>> = Mutex::new(None);
 static CLUSTERING: Mutex<bool> = Mutex::new(true);
 /// `--final-gather` for every solve of this call.
 static FINAL_GATHER: Mutex<bool> = Mutex::new(false);
+/// `--threads` for the grid sampling (the final gather runs on as many workers as the solve).
+static SAMPLE_THREADS: Mutex<usize> = Mutex::new(0);
 /// `--gather-tolerance` for every solve of the run.
 static GATHER_TOLERANCE: Mutex<f64> = Mutex::new(0.01);
 /// Seconds spent in final gathers since the last solve started (added to that run's time).
@@ -303,6 +305,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if let Ok(mut g) = GATHER_TOLERANCE.lock() {
         *g = args.gather_tolerance;
+    }
+    if let Ok(mut g) = SAMPLE_THREADS.lock() {
+        *g = args.threads;
     }
     if let Ok(mut g) = CLUSTERING.lock() {
         *g = !args.no_clustering;
@@ -945,20 +950,26 @@ fn grid_points(
 /// gather at each point (timed into GATHER_SECONDS).
 fn sample_grid(sol: &Solution, points: &[Point], frames: usize) -> Vec<f32> {
     let start = Instant::now();
-    let mut gathered = false;
-    let mut out = Vec::with_capacity(frames * points.len() * 3);
-    for f in 0..frames {
-        for p in points {
-            let v = match sol.gathered_at(p.object, p.face, p.uv, f) {
-                Some(v) => {
-                    gathered = true;
-                    v
-                }
-                None => sol.radiance_at(p.object, p.face, p.uv, f),
-            };
-            out.extend(v.iter().map(|&x| x as f32));
-        }
-    }
+    let gathered = points
+        .first()
+        .is_some_and(|p| sol.gathered_at(p.object, p.face, p.uv, 0).is_some());
+    let threads = SAMPLE_THREADS.lock().map_or(0, |g| *g);
+    let at: Vec<(usize, usize, [f64; 2])> =
+        points.iter().map(|p| (p.object, p.face, p.uv)).collect();
+    let frame_list: Vec<usize> = (0..frames).collect();
+    let values = sol.sample(&at, &frame_list, threads).unwrap_or_else(|_| {
+        // No worker pool: the same values point by point on this thread.
+        frame_list
+            .iter()
+            .flat_map(|&f| {
+                at.iter().map(move |&(o, face, uv)| {
+                    sol.gathered_at(o, face, uv, f)
+                        .unwrap_or_else(|| sol.radiance_at(o, face, uv, f))
+                })
+            })
+            .collect()
+    });
+    let out: Vec<f32> = values.iter().flatten().map(|&x| x as f32).collect();
     if gathered {
         if let Ok(mut g) = GATHER_SECONDS.lock() {
             *g += start.elapsed().as_secs_f64();

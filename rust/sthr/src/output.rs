@@ -201,6 +201,44 @@ impl Solution {
         Some(b)
     }
 
+    /// Radiance at many (object, face, uv) points for every frame index in `frames`, frame
+    /// major: by final gather ([`Self::gathered_at`]) where the solve kept its links, else the
+    /// leaf values ([`Self::radiance_at`]). The points are evaluated in parallel on `threads`
+    /// workers (0 = all cores); each value is the same as the point-by-point call's, so the
+    /// output does not depend on the thread count.
+    ///
+    /// # Errors
+    /// [`crate::Error::InvalidSettings`] when the worker pool cannot be built.
+    pub fn sample(
+        &self,
+        points: &[(usize, usize, [f64; 2])],
+        frames: &[usize],
+        threads: usize,
+    ) -> crate::Result<Vec<[f64; 3]>> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| crate::Error::InvalidSettings {
+                name: "threads".into(),
+                value: threads.to_string(),
+                reason: e.to_string(),
+            })?;
+        let jobs: Vec<(usize, usize)> = frames
+            .iter()
+            .flat_map(|&f| (0..points.len()).map(move |i| (f, i)))
+            .collect();
+        Ok(pool.install(|| {
+            jobs.par_iter()
+                .with_min_len(16)
+                .map(|&(f, i)| {
+                    let (o, face, uv) = points[i];
+                    self.gathered_at(o, face, uv, f)
+                        .unwrap_or_else(|| self.radiance_at(o, face, uv, f))
+                })
+                .collect()
+        }))
+    }
+
     /// Time coefficients (per channel, L of them) of the root element of (object, face): the
     /// projection of its radiance over the whole animation (space-time solves only; `None` for
     /// skipped faces or frame-by-frame solutions).

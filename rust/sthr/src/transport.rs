@@ -177,19 +177,11 @@ impl LightTrack {
         }
     }
 
-    /// Irradiance over π (the radiosity-kernel "gathered" value, per channel) at x with normal n,
-    /// without visibility, and the point a shadow ray must reach.
-    ///
-    /// Point: E = I cosθ / r²; spot: the same times Blender's cone mask
-    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ.
-    fn gathered_at(
-        &self,
-        x: DVec3,
-        n: DVec3,
-        t: f64,
-        fps: f64,
-        far: f64,
-    ) -> Option<([f64; 3], DVec3)> {
+    /// The light's colour × intensity, position and direction at time t (linear between
+    /// frames; the direction renormalised), computed once per time node and shared by all the
+    /// receiver points evaluated at that time. `None` without a colour track; a track the
+    /// light's kind does not use may be absent.
+    fn state(&self, t: f64, fps: f64) -> Option<LightState> {
         let rgb = lerp_track(&self.rgb, t, fps, |a, b, s| {
             [
                 a[0] + s * (b[0] - a[0]),
@@ -197,9 +189,37 @@ impl LightTrack {
                 a[2] + s * (b[2] - a[2]),
             ]
         })?;
+        let position = match self.kind {
+            LightKind::Sun => None,
+            _ => lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s)),
+        };
+        let direction = match self.kind {
+            LightKind::Point => None,
+            _ => lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize()),
+        };
+        Some(LightState {
+            rgb,
+            position,
+            direction,
+        })
+    }
+
+    /// Irradiance over π (the radiosity-kernel "gathered" value, per channel) at x with normal n,
+    /// without visibility, and the point a shadow ray must reach, for the light in state `st`.
+    ///
+    /// Point: E = I cosθ / r²; spot: the same times Blender's cone mask
+    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ.
+    fn gathered_from(
+        &self,
+        st: &LightState,
+        x: DVec3,
+        n: DVec3,
+        far: f64,
+    ) -> Option<([f64; 3], DVec3)> {
+        let rgb = st.rgb;
         let (factor, target) = match self.kind {
             LightKind::Sun => {
-                let d = lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize())?;
+                let d = st.direction?;
                 let c = n.dot(-d);
                 if c <= 0.0 {
                     return None;
@@ -207,7 +227,7 @@ impl LightTrack {
                 (c, x - d * far)
             }
             LightKind::Point | LightKind::Spot { .. } => {
-                let p = lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s))?;
+                let p = st.position?;
                 let d = p - x;
                 let r2 = d.length_squared();
                 if r2 <= 0.0 {
@@ -220,8 +240,7 @@ impl LightTrack {
                 }
                 let mut f = c / r2;
                 if let LightKind::Spot { .. } = self.kind {
-                    let dir =
-                        lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize())?;
+                    let dir = st.direction?;
                     let ca = dir.dot(-d / r);
                     if ca <= self.cone_cos {
                         return None;
@@ -237,6 +256,14 @@ impl LightTrack {
         let k = factor / std::f64::consts::PI;
         Some(([rgb[0] * k, rgb[1] * k, rgb[2] * k], target))
     }
+}
+
+/// A light at one time ([`LightTrack::state`]).
+#[derive(Debug, Clone, Copy)]
+struct LightState {
+    rgb: [f64; 3],
+    position: Option<DVec3>,
+    direction: Option<DVec3>,
 }
 
 /// Distance from the centre of region `ra` to the plane of the emitter face `fb`: the scale on
@@ -1397,6 +1424,7 @@ impl Transport {
     }
 
     /// Direct gathered value from light `li` at x (normal n) and time t, with visibility.
+    #[allow(clippy::too_many_arguments)]
     fn light_at(
         &self,
         li: usize,
@@ -1407,16 +1435,36 @@ impl Transport {
         two_sided: bool,
         vis: Option<&dyn VisibilityAt>,
     ) -> [f64; 3] {
+        let Some(st) = self.lights[li].state(t, self.clock.fps) else {
+            return [0.0; 3];
+        };
+        let mut cast = 0;
+        let v = self.light_with(li, &st, x, n, recv, two_sided, vis, &mut cast);
+        self.rays.fetch_add(cast, Ordering::Relaxed);
+        v
+    }
+
+    /// [`Self::light_at`] for the light in state `st`, counting its shadow ray in `cast`.
+    #[allow(clippy::too_many_arguments)]
+    fn light_with(
+        &self,
+        li: usize,
+        st: &LightState,
+        x: DVec3,
+        n: DVec3,
+        recv: (u32, u32),
+        two_sided: bool,
+        vis: Option<&dyn VisibilityAt>,
+        cast: &mut u64,
+    ) -> [f64; 3] {
         let light = &self.lights[li];
-        let found = light
-            .gathered_at(x, n, t, self.clock.fps, self.far)
-            .or_else(|| {
-                if two_sided {
-                    light.gathered_at(x, -n, t, self.clock.fps, self.far)
-                } else {
-                    None
-                }
-            });
+        let found = light.gathered_from(st, x, n, self.far).or_else(|| {
+            if two_sided {
+                light.gathered_from(st, x, -n, self.far)
+            } else {
+                None
+            }
+        });
         let Some((v, target)) = found else {
             return [0.0; 3];
         };
@@ -1424,7 +1472,7 @@ impl Transport {
         let Some(vis) = vis else {
             return v;
         };
-        self.rays.fetch_add(1, Ordering::Relaxed);
+        *cast += 1;
         if vis.visible(x, target, [recv, recv]) {
             v
         } else {
@@ -1580,16 +1628,31 @@ impl Transport {
         } else {
             None
         };
+        let cast = std::cell::Cell::new(0u64);
         let eval_mean = |t: f64| -> [f64; 3] {
+            let mut acc = [0.0; 3];
+            let Some(st) = self.lights[li].state(t, self.clock.fps) else {
+                return acc;
+            };
             let f = self.place(ek.patch, t);
             let vis = self.snapshot(t, occluders);
-            let mut acc = [0.0; 3];
+            let mut n_cast = 0;
             for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY, false) {
-                let v = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
+                let v = self.light_with(
+                    li,
+                    &st,
+                    x,
+                    f.normal,
+                    recv,
+                    p.two_sided,
+                    vis.as_deref(),
+                    &mut n_cast,
+                );
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
             }
+            cast.set(cast.get() + n_cast);
             acc
         };
         let mut vector = ZERO;
@@ -1617,13 +1680,26 @@ impl Transport {
         let mut err = vec![0.0; pts.len() * times.len()];
         let mut max_direct: f64 = 0.0;
         let mut max_err: f64 = 0.0;
+        let mut n_cast = cast.get();
         for (m_i, &t) in times.iter().enumerate() {
             let f = self.place(ek.patch, t);
             let vis = self.snapshot(t, occluders);
             let s = self.clock.s(ek.interval, t);
+            let st = self.lights[li].state(t, self.clock.fps);
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = self.light_at(li, x, f.normal, t, recv, p.two_sided, vis.as_deref());
+                let d = st.as_ref().map_or([0.0; 3], |st| {
+                    self.light_with(
+                        li,
+                        st,
+                        x,
+                        f.normal,
+                        recv,
+                        p.two_sided,
+                        vis.as_deref(),
+                        &mut n_cast,
+                    )
+                });
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
                     let pred: f64 = (0..self.order).map(|i| vector[ch][i] * phi(i, s)).sum();
@@ -1635,6 +1711,7 @@ impl Transport {
                 err[c * times.len() + m_i] = e_sum;
             }
         }
+        self.rays.fetch_add(n_cast, Ordering::Relaxed);
         LightTransfer {
             vector,
             max_err,

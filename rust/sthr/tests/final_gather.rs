@@ -249,3 +249,38 @@ fn the_gather_reads_a_refined_emitter_through_its_leaves() {
         "through the leaves {leaves}, as the mean {mean}, converged {reference}"
     );
 }
+
+/// `Solution::sample` gives, frame major, exactly the point-by-point values (final gather when
+/// the links were kept, leaf values otherwise), whatever its thread count.
+#[test]
+fn batch_sampling_matches_point_by_point() {
+    let scene = sthr::scenes::cornell(3);
+    let points: Vec<(usize, usize, [f64; 2])> = (0..scene.objects.len())
+        .flat_map(|o| [(o, 0, [0.3, 0.6]), (o, 0, [0.9, 0.1])])
+        .collect();
+    let frames = [0, 2];
+    for final_gather in [true, false] {
+        let settings = Settings {
+            threshold: 0.2,
+            final_gather,
+            ..Settings::default()
+        };
+        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+        let one = sol.sample(&points, &frames, 1).expect("pool");
+        let two = sol.sample(&points, &frames, 2).expect("pool");
+        assert_eq!(one, two);
+        let mut k = 0;
+        for &f in &frames {
+            for &(o, face, uv) in &points {
+                let v = if final_gather {
+                    sol.gathered_at(o, face, uv, f).expect("links kept")
+                } else {
+                    sol.radiance_at(o, face, uv, f)
+                };
+                assert_eq!(one[k], v, "object {o} frame {f}");
+                k += 1;
+            }
+        }
+        assert!(one.iter().any(|v| v[0] > 0.0));
+    }
+}
