@@ -258,6 +258,46 @@ impl LightTrack {
     }
 }
 
+impl LightTrack {
+    /// Whether the light in state `st` certainly reaches no point of the convex polygon `poly`
+    /// (normal `n`), so that [`Self::gathered_from`] would return `None` at each of them:
+    /// a one-sided receiver whose plane has the point or spot light (or faces away from the
+    /// sun) strictly behind it, n·(p − x) < 0 for every x of the plane, or a polygon outside
+    /// the spot's cone with the margin of its bounding sphere (centre c, radius R): the angle
+    /// between the spot's axis and c − p, less asin(R / |c − p|), exceeds the cone's half
+    /// angle. Both tests leave a margin of 1e-9, so a point they skip is one the full
+    /// evaluation would give zero.
+    fn misses(&self, st: &LightState, poly: &[DVec3], n: DVec3, two_sided: bool) -> bool {
+        let Some(&first) = poly.first() else {
+            return true;
+        };
+        match self.kind {
+            LightKind::Sun => !two_sided && st.direction.is_some_and(|d| n.dot(-d) < -1e-9),
+            LightKind::Point | LightKind::Spot { .. } => {
+                let Some(p) = st.position else {
+                    return true;
+                };
+                if !two_sided && n.dot(p - first) < -1e-9 * (p - first).length() {
+                    return true;
+                }
+                let (LightKind::Spot { .. }, Some(dir)) = (self.kind, st.direction) else {
+                    return false;
+                };
+                let c = poly.iter().copied().sum::<DVec3>() / poly.len() as f64;
+                let radius = poly.iter().map(|q| (*q - c).length()).fold(0.0, f64::max);
+                let to_c = c - p;
+                let dist = to_c.length();
+                if dist <= radius * (1.0 + 1e-9) || dist == 0.0 {
+                    return false;
+                }
+                let axis_angle = (dir.dot(to_c) / dist).clamp(-1.0, 1.0).acos();
+                let half = self.cone_cos.clamp(-1.0, 1.0).acos();
+                axis_angle - (radius / dist).asin() > half + 1e-9
+            }
+        }
+    }
+}
+
 /// A light at one time ([`LightTrack::state`]).
 #[derive(Debug, Clone, Copy)]
 struct LightState {
@@ -1635,6 +1675,10 @@ impl Transport {
                 return acc;
             };
             let f = self.place(ek.patch, t);
+            let (poly, count) = f.polygon(&ek.region);
+            if self.lights[li].misses(&st, &poly[..count], f.normal, p.two_sided) {
+                return acc;
+            }
             let vis = self.snapshot(t, occluders);
             let mut n_cast = 0;
             for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY, false) {
@@ -1683,9 +1727,16 @@ impl Transport {
         let mut n_cast = cast.get();
         for (m_i, &t) in times.iter().enumerate() {
             let f = self.place(ek.patch, t);
-            let vis = self.snapshot(t, occluders);
             let s = self.clock.s(ek.interval, t);
-            let st = self.lights[li].state(t, self.clock.fps);
+            let (poly, count) = f.polygon(&ek.region);
+            let st = self.lights[li]
+                .state(t, self.clock.fps)
+                .filter(|st| !self.lights[li].misses(st, &poly[..count], f.normal, p.two_sided));
+            let vis = if st.is_some() {
+                self.snapshot(t, occluders)
+            } else {
+                None
+            };
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
                 let d = st.as_ref().map_or([0.0; 3], |st| {
@@ -2447,4 +2498,75 @@ fn splitmix64(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Light;
+
+    /// `LightTrack::misses` is conservative: wherever it skips a polygon, every point of the
+    /// polygon (corners and a 7 × 7 grid of it) gets nothing from the full evaluation, for
+    /// spot, point and sun lights over random quads; and it does skip a good share of them (the
+    /// test would pass vacuously otherwise).
+    #[test]
+    fn skipped_polygons_receive_nothing() {
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let kinds = [
+            LightKind::Spot {
+                cone_angle: 40f64.to_radians(),
+                blend: 0.3,
+            },
+            LightKind::Point,
+            LightKind::Sun,
+        ];
+        for kind in kinds {
+            let light = Light {
+                name: "l".into(),
+                kind,
+                position: vec![[0.0, 0.0, 3.0], [1.0, 0.0, 3.0]],
+                direction: vec![[0.0, 0.0, -1.0], [0.6, 0.0, -0.8]],
+                color: vec![[1.0; 3]],
+                intensity: vec![5.0],
+            };
+            let track = LightTrack::new(&light);
+            let (mut skipped, mut total) = (0, 0);
+            for _ in 0..2000 {
+                let t = rnd();
+                let st = track.state(t, 1.0).expect("colour track");
+                let c = DVec3::new(8.0 * rnd() - 4.0, 8.0 * rnd() - 4.0, 4.0 * rnd() - 1.0);
+                let (a, b) = (
+                    DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5),
+                    DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5),
+                );
+                let n = a.cross(b).normalize();
+                let poly = [c, c + a, c + a + b, c + b];
+                let two_sided = rnd() < 0.2;
+                total += 1;
+                if !track.misses(&st, &poly, n, two_sided) {
+                    continue;
+                }
+                skipped += 1;
+                for i in 0..=6 {
+                    for j in 0..=6 {
+                        let x = c + a * (f64::from(i) / 6.0) + b * (f64::from(j) / 6.0);
+                        assert!(track.gathered_from(&st, x, n, 100.0).is_none());
+                        if two_sided {
+                            assert!(track.gathered_from(&st, x, -n, 100.0).is_none());
+                        }
+                    }
+                }
+            }
+            assert!(
+                skipped * 5 > total,
+                "{kind:?}: {skipped} of {total} skipped"
+            );
+        }
+    }
 }
