@@ -98,6 +98,11 @@ pub struct BenchArgs {
     /// reference's frames 0, K, 2K, … only (frames × points × 3 with frames = ⌈count / K⌉).
     #[arg(long)]
     pub save_samples: bool,
+    /// Time each sweep run this many times (solve and grid sampling; the results are identical
+    /// each time) and report the median time: sub-second runs on a shared machine vary by 1.5×
+    /// from one run to the next. The reference and the memory figures come from the first.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
     /// Diagnostics: solve every run (and the reference) with lazy clustering off.
     #[arg(long)]
     pub no_clustering: bool,
@@ -314,6 +319,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.grid == 0 {
         bail!("--grid must be at least 1");
+    }
+    if args.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    if args.repeat > 1 && args.ref_stride > 0 {
+        bail!("--repeat is not supported with --ref-stride (its runs are timed once)");
     }
     if args.fbf_on_reference_frames && args.ref_stride == 0 {
         bail!("--fbf-on-reference-frames needs --ref-stride (the frames it solves are the reference's)");
@@ -619,7 +630,7 @@ fn bench_scene(
     let mut sweep = Vec::new();
     for cfg in configs {
         let (sol, t) = run_solve(&scene, cfg, args.threads)?;
-        let row = measure(
+        let mut row = measure(
             &label_short,
             cfg,
             &sol,
@@ -630,6 +641,16 @@ fn bench_scene(
             corner_ref,
             &corner_objects,
         );
+        if args.repeat > 1 {
+            let mut times = vec![row.time_s];
+            for _ in 1..args.repeat {
+                let (again, t) = run_solve(&scene, cfg, args.threads)?;
+                let _ = sample_grid(&again, &points, frames);
+                times.push(t + GATHER_SECONDS.lock().map_or(0.0, |g| *g));
+            }
+            times.sort_by(f64::total_cmp);
+            row.time_s = times[times.len() / 2];
+        }
         report_row(&row, &args.metric);
         if args.save_samples {
             let grid = sample_grid(&sol, &points, frames);

@@ -236,3 +236,62 @@ fn strided_frame_by_frame_measures_the_same_errors() {
         );
     }
 }
+
+/// `--repeat 3` times each sweep run three times and reports the median; the errors (and the
+/// whole hierarchy) are those of a single run, and a repeat of 0 is refused.
+#[test]
+fn repeated_runs_measure_the_same_errors() {
+    let run = |repeat: &str| {
+        let out =
+            std::env::temp_dir().join(format!("sthr-bench-repeat-{repeat}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let status = Command::new(env!("CARGO_BIN_EXE_sthr"))
+            .args([
+                "bench",
+                "--scenes",
+                "cornell",
+                "--frames",
+                "2",
+                "--methods",
+                "m2",
+                "--thresholds",
+                "0.5",
+                "--grid",
+                "2",
+                "--ref-threshold",
+                "0.2",
+                "--repeat",
+                repeat,
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .expect("running sthr bench");
+        (status, out)
+    };
+    let rows = |out: &std::path::Path| -> Vec<String> {
+        let text = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+        let keep = [
+            column(&header, "elements"),
+            column(&header, "links"),
+            column(&header, "rays"),
+            column(&header, "grid_l2_mean"),
+            column(&header, "flicker_mean"),
+        ];
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                keep.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
+            })
+            .collect()
+    };
+    let (once, a) = run("1");
+    let (thrice, b) = run("3");
+    assert!(once.status.success() && thrice.status.success());
+    assert_eq!(rows(&a), rows(&b));
+    let (zero, _) = run("0");
+    assert!(!zero.status.success());
+    assert!(String::from_utf8_lossy(&zero.stderr).contains("--repeat"));
+}
