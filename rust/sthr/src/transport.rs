@@ -256,9 +256,7 @@ impl LightTrack {
         let k = factor / std::f64::consts::PI;
         Some(([rgb[0] * k, rgb[1] * k, rgb[2] * k], target))
     }
-}
 
-impl LightTrack {
     /// Whether the light in state `st` certainly reaches no point of the convex polygon `poly`
     /// (normal `n`), so that [`Self::gathered_from`] would return `None` at each of them:
     /// a one-sided receiver whose plane has the point or spot light (or faces away from the
@@ -1101,12 +1099,8 @@ impl Transport {
             let (poly, count) = emitter.polygon(region);
             crate::geometry::front_part(&poly[..count], x, n)
         };
-        let samples: Vec<(DVec3, f64)> = match &cut {
-            Some(part) => crate::geometry::polygon_samples(part, &self.tri_vis),
-            None => emitter.sample_points(region, rule).collect(),
-        };
         let (mut seen_k, mut total_k, mut seen_w) = (0.0, 0.0, 0.0);
-        for (y, w) in samples {
+        let mut add = |y: DVec3, w: f64| {
             let d = y - x;
             let r2 = d.length_squared();
             let cos_x = if rp.two_sided {
@@ -1128,6 +1122,18 @@ impl Transport {
             if visible(x, y, ignore) {
                 seen_k += k;
                 seen_w += w;
+            }
+        };
+        match &cut {
+            Some(part) => {
+                for (y, w) in crate::geometry::polygon_samples(part, &self.tri_vis) {
+                    add(y, w);
+                }
+            }
+            None => {
+                for (y, w) in emitter.sample_points(region, rule) {
+                    add(y, w);
+                }
             }
         }
         if total_k > 0.0 && total_k.is_finite() {
