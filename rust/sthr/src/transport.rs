@@ -1446,6 +1446,23 @@ impl Transport {
                     }
                     return out;
                 }
+                // Read as its mean: B_l F V with the factor just computed.
+                let mut cast = 0u64;
+                let v = self.visible_fraction(
+                    x,
+                    n,
+                    recv_patch,
+                    &fl,
+                    &el.region,
+                    el.patch,
+                    &mut |a, y, ends| {
+                        cast += 1;
+                        vis.visible(a, y, ends)
+                    },
+                );
+                self.rays.fetch_add(cast, Ordering::Relaxed);
+                let f = f0 * v;
+                return b.map(|c| c * f);
             }
             _ => {}
         }
