@@ -983,10 +983,8 @@ fn sample_grid(sol: &Solution, points: &[Point], frames: usize) -> Vec<f32> {
         frame_list
             .iter()
             .flat_map(|&f| {
-                at.iter().map(move |&(o, face, uv)| {
-                    sol.gathered_at(o, face, uv, f)
-                        .unwrap_or_else(|| sol.radiance_at(o, face, uv, f))
-                })
+                at.iter()
+                    .map(move |&(o, face, uv)| sol.output_at(o, face, uv, f))
             })
             .collect()
     });

@@ -232,11 +232,19 @@ impl Solution {
                 .with_min_len(16)
                 .map(|&(f, i)| {
                     let (o, face, uv) = points[i];
-                    self.gathered_at(o, face, uv, f)
-                        .unwrap_or_else(|| self.radiance_at(o, face, uv, f))
+                    self.output_at(o, face, uv, f)
                 })
                 .collect()
         }))
+    }
+
+    /// Radiance at face parameters `uv` of (object, face) at frame index `frame` as the output
+    /// reads it: by final gather ([`Self::gathered_at`]) where the solve kept its links, else
+    /// the leaf value ([`Self::radiance_at`]).
+    #[must_use]
+    pub fn output_at(&self, object: usize, face: usize, uv: [f64; 2], frame: usize) -> [f64; 3] {
+        self.gathered_at(object, face, uv, frame)
+            .unwrap_or_else(|| self.radiance_at(object, face, uv, frame))
     }
 
     /// Time coefficients (per channel, L of them) of the root element of (object, face): the
