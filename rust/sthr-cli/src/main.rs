@@ -156,6 +156,8 @@ fn load(arg: &SceneArg) -> Result<(Scene, String)> {
                 ("case_b", Some(n)) => scenes::case_b(n),
                 ("shelf", Some(n)) => scenes::shelf_with(scenes::SHELF_DETAIL, n),
                 ("robots", Some(n)) => scenes::robots_with(scenes::ROBOTS_DETAIL, n),
+                ("lamp_room", Some(n)) => scenes::lamp_room(n),
+                ("lit_room", Some(n)) => scenes::lit_room(n, 0.2),
                 (n, _) => scenes::by_name(n).with_context(|| {
                     format!(
                         "unknown scene '{n}'; built-in scenes: {}",

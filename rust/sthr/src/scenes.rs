@@ -4,13 +4,18 @@ use crate::scene::{translation, Light, LightKind, Matrix4, Mesh, Scene, IDENTITY
 use std::f64::consts::PI;
 
 mod robots;
+mod rooms;
 mod shapes;
 mod shelf;
 pub use robots::{robots, robots_with, ROBOTS_DETAIL, ROBOTS_FRAMES};
+pub use rooms::{
+    corner_factor, grid_mesh_nm, lamp_room, lamp_room_centre_radiance, lit_room, LAMP_HEIGHT,
+    LAMP_RADIANCE, LAMP_SIDE, ROOM_SIZE,
+};
 pub use shelf::{shelf, shelf_with, SHELF_DETAIL, SHELF_FRAMES};
 
 /// Names accepted by [`by_name`].
-pub const NAMES: [&str; 11] = [
+pub const NAMES: [&str; 13] = [
     "cornell",
     "spots",
     "spots_fine",
@@ -22,6 +27,8 @@ pub const NAMES: [&str; 11] = [
     "case_b",
     "shelf",
     "robots",
+    "lamp_room",
+    "lit_room",
 ];
 
 /// A built-in scene by name (with its default frame count).
@@ -39,6 +46,8 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "case_b" => case_b(64),
         "shelf" => shelf(),
         "robots" => robots(),
+        "lamp_room" => lamp_room(1),
+        "lit_room" => lit_room(24, 0.2),
         _ => return None,
     })
 }
