@@ -62,7 +62,7 @@ class _PreparedBake:
 
 def _prepare(context: bpy.types.Context) -> _PreparedBake:
     """Export the scene and build the solver's input (raises on any problem)."""
-    from .blender import export
+    from .blender import bake_back, export
     from .properties import bake_settings
 
     t0 = time.perf_counter()
@@ -73,6 +73,7 @@ def _prepare(context: bpy.types.Context) -> _PreparedBake:
         raise ExportError(str(exc)) from exc
     exported = export.export_scene(context, settings)
     exported.validate()
+    bake_back.check_playback_size(exported)  # before the solve, not after it
     sthr = load_sthr()
     solver_scene, indices = build_solver_scene(exported, sthr)
     solver_settings = sthr.Settings(**settings.solver_kwargs())

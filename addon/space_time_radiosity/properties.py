@@ -7,6 +7,7 @@ import math
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
 
+from .blender import compat
 from .core.lightmap import LightmapSettings
 from .core.settings import BASIS_ORDERS, BakeSettings, order_for, threshold_for
 
@@ -129,7 +130,7 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         description="Folder of the EXR sequences (// = beside the .blend)",
         default="//sthr_bake",
         subtype="DIR_PATH",
-        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+        options=compat.path_options(),
     )
     lightmap_mode: EnumProperty(  # type: ignore[valid-type]
         name="Lightmaps",
@@ -156,7 +157,7 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         description="Where the USD export goes",
         default="//sthr_bake/scene.usdc",
         subtype="FILE_PATH",
-        options={"PATH_SUPPORTS_BLEND_RELATIVE"},
+        options=compat.path_options(),
     )
 
 

@@ -78,7 +78,14 @@ def _uv_primvar(mesh, uv_map: str):
 
 
 def _relative(path: str, layer_dir: str) -> str:
-    rel = os.path.relpath(os.path.abspath(path), layer_dir).replace(os.sep, "/")
+    """Asset path of ``path`` relative to the layer's folder (``./`` or ``../``, ``/`` separators);
+    absolute where no relative path exists (Windows: another drive)."""
+    path = os.path.abspath(path)
+    try:
+        rel = os.path.relpath(path, layer_dir)
+    except ValueError:
+        return path.replace(os.sep, "/")
+    rel = rel.replace(os.sep, "/")
     return rel if rel.startswith("../") else "./" + rel
 
 
@@ -165,8 +172,9 @@ def add_primvar_samples(
     mesh prims of ``object_name``: ``values`` is (frames, corners, 3 or 4), corners in the
     mesh's face-vertex order (Blender's loop order), frame k at time code ``frame_start + k``.
 
-    Blender 5.0's exporter writes such a Geometry-Nodes-evaluated colour attribute with its
-    current-frame value only; this replaces that with the full animation.  Returns the prim
+    Blender's exporter writes such a Geometry-Nodes-evaluated colour attribute with its
+    current-frame value only (Blender 4.2 writes it as color3f[]); this replaces that
+    with the full animation, as color4f[] in every version.  Returns the prim
     paths written; raises ``KeyError``/``ValueError`` when the object or its corner count does
     not match.
     """
@@ -188,9 +196,12 @@ def add_primvar_samples(
         corners = int(sum(counts)) if counts is not None else 0
         if corners != vals.shape[1]:
             raise ValueError(f"{mesh.GetPath()} has {corners} face corners, the values {vals.shape[1]}")
-        pv = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(
-            name, Sdf.ValueTypeNames.Color4fArray, UsdGeom.Tokens.faceVarying
-        )
+        api = UsdGeom.PrimvarsAPI(mesh)
+        old = api.GetPrimvar(name)
+        if old and old.GetTypeName() != Sdf.ValueTypeNames.Color4fArray:
+            # Blender 4.2's exporter writes the attribute as color3f[]; a primvar keeps its type.
+            mesh.RemoveProperty(old.GetAttr().GetName())
+        pv = api.CreatePrimvar(name, Sdf.ValueTypeNames.Color4fArray, UsdGeom.Tokens.faceVarying)
         attr = pv.GetAttr()
         attr.Clear()
         for k in range(vals.shape[0]):

@@ -8,6 +8,8 @@ from typing import Any
 import bpy
 import numpy as np
 
+from space_time_radiosity.blender import compat
+
 
 def clear_scene() -> None:
     """Delete every object and every data-block a test could compare."""
@@ -36,7 +38,7 @@ def diffuse_material(
 ) -> bpy.types.Material:
     """A Principled (or Diffuse) BSDF material with the given base colour and emission."""
     mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = compat.node_tree(mat)
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     if principled:
@@ -193,14 +195,9 @@ def keyframe_path(ob: bpy.types.Object, frames: Sequence[int], locations: np.nda
     for f, loc in zip(frames, locations):
         ob.location = tuple(float(c) for c in loc)
         ob.keyframe_insert("location", frame=f)
-    ad = ob.animation_data
-    if ad is not None and ad.action is not None:
-        from bpy_extras import anim_utils
-
-        cb = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
-        for fc in cb.fcurves:
-            for kp in fc.keyframe_points:
-                kp.interpolation = "CONSTANT"
+    for fc in compat.action_fcurves(ob.animation_data):
+        for kp in fc.keyframe_points:
+            kp.interpolation = "CONSTANT"
 
 
 def render_mean(path: str, frame: int) -> float:

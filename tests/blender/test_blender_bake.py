@@ -22,7 +22,7 @@ from blender_helpers import (
 )
 
 from space_time_radiosity import operators
-from space_time_radiosity.blender import bake_back
+from space_time_radiosity.blender import bake_back, compat
 from space_time_radiosity.properties import bake_settings
 
 FRAMES = 5
@@ -177,7 +177,7 @@ def test_cycles_render_follows_the_solution(empty_scene, sthr, tmp_path):
     scene.camera = cam
     world = bpy.data.worlds.new("Black")
     world.color = (0, 0, 0)
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)
+    compat.node_tree(world).nodes["Background"].inputs["Color"].default_value = (0, 0, 0, 1)
     scene.world = world
     r = scene.render
     r.engine = "CYCLES"

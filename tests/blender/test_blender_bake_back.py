@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from blender_helpers import box_arrays, diffuse_material, mesh_object, read_radiance, snapshot
 
-from space_time_radiosity.blender import bake_back, export
+from space_time_radiosity.blender import bake_back, compat, export
 from space_time_radiosity.properties import bake_settings
 
 
@@ -181,6 +181,6 @@ def test_cycles_renders_the_display_mode(empty_scene, tmp_path):
     reason="set STHR_EEVEE_TESTS=1 (EEVEE compiles shaders in software here: about 1-2 minutes)",
 )
 def test_eevee_renders_the_display_mode(empty_scene, tmp_path):
-    means = _quad_with_two_frames("BLENDER_EEVEE", tmp_path)
+    means = _quad_with_two_frames(compat.eevee_engine(), tmp_path)
     assert means[1] == pytest.approx((0.25 + 0.5 + 1.0) / 3, rel=1e-3)
     assert means[2] == pytest.approx((3.0 + 0.5 + 0.25) / 3, rel=1e-3)

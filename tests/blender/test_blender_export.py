@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from blender_helpers import box_arrays, diffuse_material, keyframe_path, mesh_object, snapshot
 
-from space_time_radiosity.blender import export
+from space_time_radiosity.blender import compat, export
 from space_time_radiosity.properties import bake_settings
 
 
@@ -65,7 +65,7 @@ def test_materials_per_face(empty_scene):
     me.materials.append(diffuse_material("Lamp", (0.2, 0.2, 0.2), emission=(1.0, 0.5, 0.25), strength=4.0))
     me.materials.append(diffuse_material("Blue", (0.1, 0.2, 1.5), principled=False))  # > 1: clamped
     emit = bpy.data.materials.new("Emit")
-    nt = emit.node_tree
+    nt = compat.node_tree(emit)
     nt.nodes.clear()
     e = nt.nodes.new("ShaderNodeEmission")
     e.inputs["Color"].default_value = (0.5, 1.0, 1.0, 1.0)
@@ -99,7 +99,10 @@ def test_lights_in_solver_units(empty_scene):
     point.location = (1, 2, 3)
     spot = _light("Spot", "SPOT", energy=50.0, spot_size=math.radians(40), spot_blend=0.3)
     spot.rotation_euler = (math.pi, 0, 0)  # points along +Z
-    _light("Sun", "SUN", energy=3.0, exposure=1.0)
+    sun_data = _light("Sun", "SUN", energy=3.0).data
+    has_exposure = hasattr(sun_data, "exposure")  # 4.5+; Blender 4.2's lights have no exposure
+    if has_exposure:
+        sun_data.exposure = 1.0
     area = _light("Area", "AREA", energy=20.0, shape="RECTANGLE", size=2.0, size_y=0.5)
     area.scale = (1.0, 2.0, 1.0)
     _light("Disk", "AREA", energy=10.0, shape="DISK", size=1.0)
@@ -115,7 +118,7 @@ def test_lights_in_solver_units(empty_scene):
     np.testing.assert_allclose(s.direction[0], [0, 0, 1], atol=1e-6)
     sun = lights["Sun"]
     np.testing.assert_allclose(sun.intensity, 3.0)
-    np.testing.assert_allclose(sun.color[0], [2.0, 2.0, 2.0])
+    np.testing.assert_allclose(sun.color[0], [2.0, 2.0, 2.0] if has_exposure else [1.0, 1.0, 1.0])
     np.testing.assert_allclose(sun.direction[0], [0, 0, -1], atol=1e-6)
     emitters = {m.name: m for m in ex.meshes if m.is_light}
     a = emitters["Area"]

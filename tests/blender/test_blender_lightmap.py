@@ -17,7 +17,7 @@ import pytest
 from blender_helpers import box_arrays, diffuse_material, mesh_object
 
 from space_time_radiosity import operators
-from space_time_radiosity.blender import lightmaps
+from space_time_radiosity.blender import compat, lightmaps
 
 pytestmark = pytest.mark.needs_sthr
 lm = pytest.importorskip("sthr.lightmap")
@@ -60,10 +60,7 @@ def cornell_scene(divisions: int = 4, frames: int = FRAMES, first: int = FIRST, 
     for f, p in ((first, 40.0), (first + frames - 1, 40.0 + 40.0 * (frames - 1))):
         light.energy = p
         light.keyframe_insert("energy", frame=f)
-    from bpy_extras import anim_utils
-
-    ad = light.animation_data
-    for fc in anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves:
+    for fc in compat.action_fcurves(light.animation_data):
         for kp in fc.keyframe_points:
             kp.interpolation = "LINEAR"
     cam = bpy.data.cameras.new("Cam")

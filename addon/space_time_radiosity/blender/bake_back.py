@@ -26,7 +26,8 @@ import bpy
 import numpy as np
 
 from ..core.mesh import corner_to_loop_values
-from ..core.scene import ExportedScene
+from ..core.scene import ExportedScene, ExportError
+from . import compat
 
 __all__ = [
     "ATTR",
@@ -89,10 +90,7 @@ def display_material() -> bpy.types.Material:
         return mat
     mat = bpy.data.materials.new(DISPLAY_MATERIAL_NAME)
     mat[TAG] = True
-    nt = mat.node_tree
-    if nt is None:  # Blender < 5 creates materials without a node tree
-        mat.use_nodes = True
-        nt = mat.node_tree
+    nt = compat.node_tree(mat)
     nt.nodes.clear()
     attr = nt.nodes.new("ShaderNodeAttribute")
     attr.attribute_type = "GEOMETRY"
@@ -112,12 +110,22 @@ def display_material() -> bpy.types.Material:
 
 def playback_node_group() -> bpy.types.GeometryNodeTree:
     """The shared Geometry Nodes group that plays the holder's frames (created on first use)."""
-    ng = _tagged(bpy.data.node_groups, NODE_GROUP_NAME)
-    if ng is not None and ng.get("version") == NODE_GROUP_VERSION:
-        return ng
+    exact = compat.has_integer_math()
+    for ng in bpy.data.node_groups:  # a group of another layout or index maths is not reused
+        if (
+            ng.get(TAG)
+            and ng.name.startswith(NODE_GROUP_NAME)
+            and ng.get("version") == NODE_GROUP_VERSION
+            and bool(ng.get("exact_index", True)) == exact
+        ):
+            return ng
     ng = bpy.data.node_groups.new(NODE_GROUP_NAME, "GeometryNodeTree")
     ng[TAG] = True
     ng["version"] = NODE_GROUP_VERSION
+    # Without the Integer Math node (Blender 4.2) the index maths is float32: exact below 2^24
+    # values per object, which check_playback_size enforces.
+    ng["exact_index"] = exact
+    int_math = "FunctionNodeIntegerMath" if exact else "ShaderNodeMath"
     ng.is_modifier = True
     iface = ng.interface
     iface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
@@ -146,18 +154,18 @@ def playback_node_group() -> bpy.types.GeometryNodeTree:
     links.new(gin.outputs[_IN_START], sub.inputs[1])
     to_int = node("FunctionNodeFloatToInt", -820, -300, rounding_mode="FLOOR")
     links.new(sub.outputs[0], to_int.inputs[0])
-    last = node("FunctionNodeIntegerMath", -820, -500, operation="SUBTRACT")
+    last = node(int_math, -820, -500, operation="SUBTRACT")
     links.new(gin.outputs[_IN_COUNT], last.inputs[0])
     last.inputs[1].default_value = 1
-    lo = node("FunctionNodeIntegerMath", -640, -300, operation="MAXIMUM")
+    lo = node(int_math, -640, -300, operation="MAXIMUM")
     links.new(to_int.outputs[0], lo.inputs[0])
     lo.inputs[1].default_value = 0
-    hi = node("FunctionNodeIntegerMath", -460, -300, operation="MINIMUM")
+    hi = node(int_math, -460, -300, operation="MINIMUM")
     links.new(lo.outputs[0], hi.inputs[0])
     links.new(last.outputs[0], hi.inputs[1])
     # Holder index = k · n + corner index (integer maths: exact beyond 2^24).
     index = node("GeometryNodeInputIndex", -460, -500)
-    mad = node("FunctionNodeIntegerMath", -280, -300, operation="MULTIPLY_ADD")
+    mad = node(int_math, -280, -300, operation="MULTIPLY_ADD")
     links.new(hi.outputs[0], mad.inputs[0])
     links.new(gin.outputs[_IN_CORNERS], mad.inputs[1])
     links.new(index.outputs[0], mad.inputs[2])
@@ -189,6 +197,22 @@ def playback_node_group() -> bpy.types.GeometryNodeTree:
     links.new(switch.outputs[0], gout.inputs["Geometry"])
     gin.location, gout.location = (-1400, 0), (900, 100)
     return ng
+
+
+def check_playback_size(exported: ExportedScene) -> None:
+    """Raise :class:`ExportError` if an object has more frames × corners than playback can index."""
+    limit = compat.playback_value_limit()
+    if limit is None:
+        return
+    for m in exported.meshes:
+        if m.is_light or m.layout is None:
+            continue
+        values = exported.frame_count * m.layout.loop_count
+        if values > limit:
+            raise ExportError(
+                f"object '{m.name}': {exported.frame_count} frames × {m.layout.loop_count} corners exceeds "
+                f"the {limit} values colour playback can index in this Blender (4.5 and later have no such limit)"
+            )
 
 
 def _socket_id(ng: bpy.types.NodeTree, name: str) -> str:
@@ -255,6 +279,7 @@ def apply_solution(
     The new frames are written first; only when that succeeded is the previous bake cleared and
     the new one wired up, so a failure leaves the previous state.
     """
+    check_playback_size(exported)
     stats = BakeBackStats(frames=exported.frame_count)
     holders: dict[str, bpy.types.Object] = {}
     try:

@@ -21,7 +21,7 @@ from ..core import units
 from ..core.mesh import build_face_layout
 from ..core.scene import ExportedLight, ExportedMesh, ExportedScene, ExportError
 from ..core.settings import BakeSettings
-from . import bake_back
+from . import bake_back, compat
 
 __all__ = ["export_scene", "material_radiometry", "participating_objects"]
 
@@ -205,10 +205,7 @@ def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings:
 
 
 def _light_tint(light: bpy.types.Light) -> np.ndarray:
-    temp = None
-    if getattr(light, "use_temperature", False):
-        temp = light.temperature_color[:3]
-    return units.light_tint(light.color[:3], getattr(light, "exposure", 0.0), temp)
+    return units.light_tint(light.color[:3], compat.light_exposure(light), compat.light_temperature_color(light))
 
 
 def _area_light_geometry(light: bpy.types.AreaLight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -325,7 +322,8 @@ def _area_light_emitter(lob: bpy.types.Object, world: np.ndarray, power: np.ndar
     area = np.array(
         [units.area_light_area(light.shape, light.size, light.size_y, sx, sy) for sx, sy in zip(scale_x, scale_y)]
     )
-    radiance = np.array([units.area_light_radiance(p, a, light.normalize) for p, a in zip(power, area)])
+    normalized = compat.area_light_normalized(light)
+    radiance = np.array([units.area_light_radiance(p, a, normalized) for p, a in zip(power, area)])
     rgb = tint * radiance[:, None]  # (N, 3) per frame
     lum = rgb.sum(axis=1)
     ref = int(np.argmax(lum))

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..core.lightmap import LightmapSettings, corner_uvs, file_for_frame, safe_name
 from ..core.scene import ExportedScene, ExportError
+from . import compat
 
 __all__ = [
     "CYCLES_FINAL_GATHER",
@@ -51,6 +52,11 @@ RECORD = "sthr_lightmap"
 SCENE_RECORD = "sthr_cycles_before_final_gather"
 TAG = "sthr_bake"
 MODES = ("ORIGINAL", "DISPLAY", "FINAL_GATHER")
+#: File names Windows reserves for devices, whatever the extension (refused everywhere, so that
+#: a bake folder made on one system opens on every other).
+WINDOWS_RESERVED = frozenset(
+    {"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(10)), *(f"LPT{i}" for i in range(10))}
+)
 
 #: Cycles settings of final-gather mode: the camera hit is shaded by the real material with
 #: direct light (next-event estimation), one bounce reaches the baked radiance and ends there.
@@ -198,11 +204,14 @@ def write_all(
         if m.is_light:
             continue
         stem = safe_name(m.name)
-        if stem in stems:
+        key = stem.casefold()  # Windows' and macOS' file systems ignore case: Box and box clash
+        if key in stems:
             raise ExportError(
-                f"objects '{stems[stem]}' and '{m.name}' would write the same lightmap files ('{stem}.####.exr'); rename one"
+                f"objects '{stems[key]}' and '{m.name}' would write the same lightmap files ('{stem}.####.exr'); rename one"
             )
-        stems[stem] = m.name
+        if stem.split(".")[0].upper() in WINDOWS_RESERVED:
+            raise ExportError(f"object '{m.name}': '{stem}.####.exr' is a device name on Windows; rename the object")
+        stems[key] = m.name
     if exported.frame_start < 0:
         raise ExportError("lightmap sequences need frame numbers ≥ 0")
     out = WrittenLightmaps(exported.frame_start, exported.frame_count, folder, settings.uv_map)
@@ -262,10 +271,21 @@ def _image_sequence(ob_name: str, first_file: str) -> bpy.types.Image:
     img.source = "SEQUENCE"
     img.colorspace_settings.name = "Non-Color"
     if bpy.data.filepath:
-        with contextlib.suppress(ValueError):  # another drive: keep it absolute
-            img.filepath = bpy.path.relpath(first_file)
+        img.filepath = _blend_relative(first_file)
     img[TAG] = True
     return img
+
+
+def _blend_relative(path: str) -> str:
+    """``path`` relative to the .blend (``//…``, ``/`` separators on every system, which Blender
+    reads everywhere) where it can be, else absolute (unsaved file, or on Windows another drive,
+    where no relative path exists and ``relpath`` raises)."""
+    if not bpy.data.filepath:
+        return path
+    try:
+        return bpy.path.relpath(path).replace("\\", "/")
+    except ValueError:
+        return path
 
 
 def _lightmap_emission(
@@ -299,10 +319,7 @@ def _lightmap_emission(
 def _display_material(ob_name: str, image: bpy.types.Image, uv_map: str, start: int, count: int) -> bpy.types.Material:
     mat = bpy.data.materials.new(f"STHR Lightmap Display {ob_name}")
     mat[TAG] = True
-    nt = mat.node_tree
-    if nt is None:
-        mat.use_nodes = True
-        nt = mat.node_tree
+    nt = compat.node_tree(mat)
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
     out.location = (300, 0)
@@ -321,10 +338,7 @@ def _final_gather_material(
     else:
         mat = bpy.data.materials.new(f"STHR Final Gather {ob_name}")
     mat[TAG] = True
-    nt = mat.node_tree
-    if nt is None:
-        mat.use_nodes = True
-        nt = mat.node_tree
+    nt = compat.node_tree(mat)
     out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
     if out is None:
         out = nt.nodes.new("ShaderNodeOutputMaterial")
@@ -375,7 +389,7 @@ def install(written: WrittenLightmaps, mode: str) -> None:
             "final_gather": fg,
             "slots": slots,
             "override": "ORIGINAL",
-            "folder": bpy.path.relpath(written.folder) if bpy.data.filepath else written.folder,
+            "folder": _blend_relative(written.folder),
             "frame_start": start,
             "frame_count": count,
             "resolution": list(written.resolution[name]),
