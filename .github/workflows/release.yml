@@ -38,6 +38,7 @@ jobs:
   wheels:
     name: wheel ${{ matrix.platform }}
     runs-on: ${{ matrix.runner }}
+    timeout-minutes: 60
     strategy:
       fail-fast: false
       matrix:
@@ -117,6 +118,7 @@ jobs:
     name: test ${{ matrix.platform }} Blender ${{ matrix.blender }}
     needs: extension
     runs-on: ${{ matrix.runner }}
+    timeout-minutes: 60
     strategy:
       fail-fast: false
       matrix:

@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     user = args.work / "user"
     installed = sorted((user / "extensions" / ".local").glob("**/site-packages/sthr/__init__.py"))
     assert installed, "installing the extension did not install its sthr wheel"
-    from_extension = os.path.realpath(sthr.__file__) == os.path.realpath(installed[0])
+    from_extension = os.path.samefile(sthr.__file__, installed[0])  # symlinks, case (Windows, macOS)
     assert from_extension or shadowed, f"sthr is not the extension's wheel: {sthr.__file__}"
     assert hasattr(bpy.types.Scene, "sthr") and bpy.ops.sthr.bake.poll(), "the add-on did not register"
 
