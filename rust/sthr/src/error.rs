@@ -118,6 +118,20 @@ pub enum Error {
         links: usize,
     },
 
+    /// Memory that grows with the frame count would exceed the budget or the machine's memory
+    /// (estimated before solving, [`crate::budget`]).
+    #[error("{frames} frames need at least {needed_mb:.0} MB ({what}), more than {limit}; bake fewer frames, or raise the memory budget")]
+    FrameMemory {
+        /// Frames asked for.
+        frames: u64,
+        /// Lower bound of the memory needed, MB.
+        needed_mb: f64,
+        /// The largest part of it.
+        what: String,
+        /// The limit it exceeds ("the memory budget of 1000 MB", "this machine's 8000 MB").
+        limit: String,
+    },
+
     /// The solve was cancelled by the caller.
     #[error("cancelled")]
     Cancelled,

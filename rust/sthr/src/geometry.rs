@@ -166,6 +166,10 @@ pub struct Patch {
     pub emission: [f64; 3],
     /// Emits and receives on both sides.
     pub two_sided: bool,
+    /// The face's front is the back of its counter-clockwise winding
+    /// ([`crate::scene::Object::front_reversed`]: a mirroring transform or `flip_normals`):
+    /// [`Patch::place`] then gives the opposite normal, in object space as in the world.
+    pub flipped: bool,
 }
 
 /// A face placed in the world at one time.
@@ -180,7 +184,10 @@ pub struct PlacedFace {
 }
 
 impl Patch {
-    /// World placement of the face under `world_from_object`.
+    /// World placement of the face under `world_from_object`. The normal is the right-hand
+    /// normal of the placed corners, reversed for a [`Patch::flipped`] face: under a mirroring
+    /// transform the placed winding is reversed, and the flag turns the normal back to where
+    /// the object-space normal points, M⁻ᵀn (as Blender shades a mirrored object).
     #[must_use]
     pub fn place(&self, world_from_object: &DAffine3) -> PlacedFace {
         let mut p = [DVec3::ZERO; 4];
@@ -193,6 +200,7 @@ impl Patch {
             (p[2] - p[0]).cross(p[3] - p[1])
         }
         .normalize_or_zero();
+        let normal = if self.flipped { -normal } else { normal };
         PlacedFace {
             p,
             n: self.n,
@@ -352,12 +360,21 @@ pub fn point_to_polygon(
     if poly.len() < 3 {
         return 0.0;
     }
-    if !two_sided && emitter_normal.dot(x - poly[0]) <= 0.0 {
+    // A point within rounding (1e-9 of the polygon's size) of the polygon's plane sees it
+    // edge-on: no solid angle. Without this, touching coplanar faces (a box standing on a
+    // floor, a rug on it) exchanged F = 1 when rounding put x a hair in front of the emitter,
+    // and the contour formula below gives 1 for a point inside a polygon in its own plane.
+    let size = poly
+        .iter()
+        .map(|p| (*p - poly[0]).length())
+        .fold(0.0, f64::max);
+    let tol = 1e-9 * size;
+    if !two_sided && emitter_normal.dot(x - poly[0]) <= tol {
         return 0.0;
     }
     let mut clipped = Vec::with_capacity(8);
     clip_to_halfspace(poly, x, n, &mut clipped);
-    if clipped.len() < 3 {
+    if clipped.len() < 3 || clipped.iter().all(|p| n.dot(*p - x).abs() <= tol) {
         return 0.0;
     }
     let k = clipped.len();
@@ -401,6 +418,23 @@ mod tests {
         // Behind the emitter: nothing.
         let f = point_to_polygon(DVec3::ZERO, DVec3::Z, &square(1.0, false), DVec3::Z, false);
         assert_eq!(f, 0.0);
+    }
+
+    /// A point inside a polygon lying in its own tangent plane (touching coplanar faces: a box
+    /// standing on a floor) sees it edge-on: F = 0, one- or two-sided, also when rounding puts
+    /// the point a hair in front (the contour formula alone gives 1 there).
+    #[test]
+    fn coplanar_polygon_has_no_form_factor() {
+        let sq = square(0.0, false);
+        for z in [0.0, 1e-17, -1e-17] {
+            let x = DVec3::new(0.5, 0.5, z);
+            for two in [false, true] {
+                for n in [DVec3::Z, -DVec3::Z] {
+                    let f = point_to_polygon(x, n, &sq, DVec3::Z, two);
+                    assert_eq!(f, 0.0, "z {z} two-sided {two} n {n}");
+                }
+            }
+        }
     }
 
     #[test]

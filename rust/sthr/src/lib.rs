@@ -24,6 +24,7 @@
 //! ```
 
 pub mod basis;
+pub mod budget;
 pub mod cluster;
 pub mod error;
 pub mod geometry;

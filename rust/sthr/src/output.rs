@@ -59,10 +59,75 @@ pub struct Solution {
     frames: FrameRange,
     objects: Vec<ObjectOutput>,
     parts: Vec<Part>,
-    /// patch index of (object, face), or u32::MAX for a skipped face.
+    /// patch index of (object, face), or u32::MAX for a skipped face; a duplicated face
+    /// ([`crate::scene::DuplicateFace`]) has the patch of its twin.
     patch_of: Vec<Vec<u32>>,
+    /// Duplicated faces: for each corner, the twin's corner at the same place.
+    aliases: std::collections::HashMap<(usize, usize), [u8; 4]>,
+    /// Back patch of a two-sided face (by front patch index): its radiance minus its emission,
+    /// the light the back reflects, is added to the front's (see [`Solution::radiance_at`]).
+    back_of: std::collections::HashMap<u32, u32>,
     /// Statistics of the solve.
     pub stats: Stats,
+}
+
+/// Final gather on one patch at face parameters `uv` and time t (see
+/// [`Solution::gathered_at`]).
+fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
+    let (h, tr) = (&part.hierarchy, &part.transport);
+    let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
+    let mut b = tr.eval(h, leaf, t);
+    let placed = tr.place(patch, t);
+    let (x, n) = (placed.point(uv), placed.normal);
+    let rho = tr.patches[patch as usize].rho;
+    let rho_max = rho.iter().copied().fold(0.0, f64::max);
+    let tol = part.gather_eps;
+    let vis = crate::visibility::Visibility::at(&tr.visibility, t);
+    let inside = |iv| {
+        let (a, z) = tr.clock.bounds(iv);
+        tr.clock.fixed.is_some() || (a..=z).contains(&t)
+    };
+    let mut id = leaf;
+    loop {
+        let s = tr.clock.s(h.get(id).interval, t);
+        let lo = part.gather_links.partition_point(|g| g.receiver < id);
+        for g in part.gather_links[lo..]
+            .iter()
+            .take_while(|g| g.receiver == id)
+        {
+            let point = match g.source {
+                crate::solve::Source::Element(e) => {
+                    if inside(h.get(e).interval) {
+                        tr.point_from_subtree(h, patch, x, n, e, t, &*vis, tol, rho_max)
+                    } else {
+                        [0.0; 3]
+                    }
+                }
+                crate::solve::Source::Light(li) => {
+                    tr.point_from_light(li as usize, patch, x, n, t, &*vis)
+                }
+            };
+            for ch in 0..3 {
+                let mean: f64 = (0..tr.order)
+                    .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
+                    .sum();
+                b[ch] += rho[ch] * (point[ch] - mean);
+            }
+        }
+        let parent = h.get(id).parent;
+        if parent == u32::MAX {
+            break;
+        }
+        id = parent;
+    }
+    b
+}
+
+/// Emitted radiance Lₑ of an element at time t.
+fn emission_at(h: &Hierarchy, tr: &Transport, e: crate::hierarchy::ElemId, t: f64) -> [f64; 3] {
+    let el = h.get(e);
+    let s = tr.clock.s(el.interval, t);
+    [0, 1, 2].map(|ch| crate::basis::eval(&el.emission[ch], h.order, s))
 }
 
 const TRI_CORNERS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
@@ -75,9 +140,29 @@ impl Solution {
             .iter()
             .map(|o| vec![u32::MAX; o.mesh.face_sizes.len()])
             .collect();
+        // A two-sided face is two patches, front then back (Transport::new).
+        let mut back_of = std::collections::HashMap::new();
         if let Some(p) = parts.first() {
             for (pi, patch) in p.transport.patches.iter().enumerate() {
-                patch_of[patch.object as usize][patch.face as usize] = pi as u32;
+                let slot = &mut patch_of[patch.object as usize][patch.face as usize];
+                if *slot == u32::MAX {
+                    *slot = pi as u32;
+                } else {
+                    back_of.insert(*slot, pi as u32);
+                }
+            }
+        }
+        // A duplicated face was skipped by the solve; it shows its twin's radiance.
+        let mut aliases = std::collections::HashMap::new();
+        for d in scene
+            .validate()
+            .map(|r| r.duplicate_faces)
+            .unwrap_or_default()
+        {
+            let twin = patch_of[d.twin.0][d.twin.1];
+            if twin != u32::MAX {
+                patch_of[d.face.0][d.face.1] = twin;
+                aliases.insert(d.face, d.corner_map);
             }
         }
         let mut sol = Solution {
@@ -85,10 +170,62 @@ impl Solution {
             objects: Vec::new(),
             parts,
             patch_of,
+            aliases,
+            back_of,
             stats,
         };
         sol.reconstruct(scene, smoothing_angle);
         sol
+    }
+
+    /// The patch under (object, face) and the face parameters on it of `uv`: the face's own
+    /// patch, or for a duplicated face its twin's and the twin's parameters of the same point.
+    /// `None` for a skipped or unknown face.
+    fn locate(&self, object: usize, face: usize, uv: [f64; 2]) -> Option<(u32, [f64; 2])> {
+        let &patch = self.patch_of.get(object)?.get(face)?;
+        if patch == u32::MAX {
+            return None;
+        }
+        let Some(map) = self.aliases.get(&(object, face)) else {
+            return Some((patch, uv));
+        };
+        let [u, v] = uv;
+        // The face's corner weights at uv, applied to the twin's corners in its parameters.
+        let (weights, corners): (&[f64], &[[f64; 2]]) =
+            if self.parts[0].transport.patches[patch as usize].n == 3 {
+                (&[1.0 - u - v, u, v], &TRI_CORNERS)
+            } else {
+                (
+                    &[(1.0 - u) * (1.0 - v), u * (1.0 - v), u * v, (1.0 - u) * v],
+                    &QUAD_CORNERS,
+                )
+            };
+        let mut out = [0.0; 2];
+        for (w, &m) in weights.iter().zip(map.iter()) {
+            let c = corners[(m as usize).min(corners.len() - 1)];
+            out[0] += w * c[0];
+            out[1] += w * c[1];
+        }
+        Some((patch, out))
+    }
+
+    /// Radiance of the leaf of `patch` under `uv` at time t, plus, for the front of a
+    /// two-sided face, what its back reflects there (the back's radiance minus its emission):
+    /// a surface lit on one side shows that side's radiance, one lit on both the sum of the
+    /// light they reflect (one value per corner cannot hold two). Also returns the leaf's area.
+    fn leaf_value(&self, part: &Part, patch: u32, uv: [f64; 2], t: f64) -> ([f64; 3], f64) {
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let d = tr.clock.duration;
+        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, d);
+        let mut v = tr.eval(h, leaf, t);
+        if let Some(&back) = self.back_of.get(&patch) {
+            let b = h.leaf_at(h.roots[back as usize], uv, t, d);
+            let (bv, be) = (tr.eval(h, b, t), emission_at(h, tr, b, t));
+            for ch in 0..3 {
+                v[ch] += bv[ch] - be[ch];
+            }
+        }
+        (v, h.get(leaf).area)
     }
 
     fn part_for(&self, frame: usize) -> &Part {
@@ -103,22 +240,14 @@ impl Solution {
     /// `frame`, unclamped, without smoothing. Zero for skipped faces or out-of-range input.
     #[must_use]
     pub fn radiance_at(&self, object: usize, face: usize, uv: [f64; 2], frame: usize) -> [f64; 3] {
-        let Some(&patch) = self.patch_of.get(object).and_then(|v| v.get(face)) else {
+        let Some((patch, uv)) = self.locate(object, face, uv) else {
             return [0.0; 3];
         };
-        if patch == u32::MAX || frame >= self.frames.count {
+        if frame >= self.frames.count {
             return [0.0; 3];
         }
         let part = self.part_for(frame);
-        let t = self.frames.time(frame);
-        let h = &part.hierarchy;
-        let leaf = h.leaf_at(
-            h.roots[patch as usize],
-            uv,
-            t,
-            part.transport.clock.duration,
-        );
-        part.transport.eval(h, leaf, t)
+        self.leaf_value(part, patch, uv, self.frames.time(frame)).0
     }
 
     /// Radiance at a point by final gather: the leaf's radiance with every link of the leaf and
@@ -143,60 +272,27 @@ impl Solution {
         uv: [f64; 2],
         frame: usize,
     ) -> Option<[f64; 3]> {
-        let &patch = self.patch_of.get(object).and_then(|v| v.get(face))?;
-        if patch == u32::MAX || frame >= self.frames.count {
+        self.patch_of.get(object)?.get(face)?;
+        let Some((patch, uv)) = self.locate(object, face, uv) else {
+            return Some([0.0; 3]);
+        };
+        if frame >= self.frames.count {
             return Some([0.0; 3]);
         }
         let part = self.part_for(frame);
         if !part.final_gather {
             return None;
         }
-        let (h, tr) = (&part.hierarchy, &part.transport);
         let t = self.frames.time(frame);
-        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
-        let mut b = tr.eval(h, leaf, t);
-        let placed = tr.place(patch, t);
-        let (x, n) = (placed.point(uv), placed.normal);
-        let rho = tr.patches[patch as usize].rho;
-        let rho_max = rho.iter().copied().fold(0.0, f64::max);
-        let tol = part.gather_eps;
-        let vis = crate::visibility::Visibility::at(&tr.visibility, t);
-        let inside = |iv| {
-            let (a, z) = tr.clock.bounds(iv);
-            tr.clock.fixed.is_some() || (a..=z).contains(&t)
-        };
-        let mut id = leaf;
-        loop {
-            let s = tr.clock.s(h.get(id).interval, t);
-            let lo = part.gather_links.partition_point(|g| g.receiver < id);
-            for g in part.gather_links[lo..]
-                .iter()
-                .take_while(|g| g.receiver == id)
-            {
-                let point = match g.source {
-                    crate::solve::Source::Element(e) => {
-                        if inside(h.get(e).interval) {
-                            tr.point_from_subtree(h, patch, x, n, e, t, &*vis, tol, rho_max)
-                        } else {
-                            [0.0; 3]
-                        }
-                    }
-                    crate::solve::Source::Light(li) => {
-                        tr.point_from_light(li as usize, patch, x, n, t, &*vis)
-                    }
-                };
-                for ch in 0..3 {
-                    let mean: f64 = (0..tr.order)
-                        .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
-                        .sum();
-                    b[ch] += rho[ch] * (point[ch] - mean);
-                }
+        let mut b = gathered_on(part, patch, uv, t);
+        if let Some(&back) = self.back_of.get(&patch) {
+            // A two-sided face: what its back reflects (see Solution::leaf_value).
+            let (h, tr) = (&part.hierarchy, &part.transport);
+            let leaf = h.leaf_at(h.roots[back as usize], uv, t, tr.clock.duration);
+            let (bv, be) = (gathered_on(part, back, uv, t), emission_at(h, tr, leaf, t));
+            for ch in 0..3 {
+                b[ch] += bv[ch] - be[ch];
             }
-            let parent = h.get(id).parent;
-            if parent == u32::MAX {
-                break;
-            }
-            id = parent;
         }
         Some(b)
     }
@@ -257,7 +353,16 @@ impl Solution {
             return None;
         }
         let h = &self.parts[0].hierarchy;
-        Some(h.get(h.roots[patch as usize]).b)
+        let mut b = h.get(h.roots[patch as usize]).b;
+        if let Some(&back) = self.back_of.get(&patch) {
+            let e = h.get(h.roots[back as usize]);
+            for ch in 0..3 {
+                for i in 0..h.order {
+                    b[ch][i] += e.b[ch][i] - e.emission[ch][i];
+                }
+            }
+        }
+        Some(b)
     }
 
     /// One-sided limits (left, right) of the radiance at face parameters `uv` of (object, face)
@@ -271,8 +376,8 @@ impl Solution {
         uv: [f64; 2],
         t: f64,
     ) -> Option<([f64; 3], [f64; 3])> {
-        let patch = *self.patch_of.get(object)?.get(face)?;
-        if patch == u32::MAX || self.parts.len() != 1 {
+        let (patch, uv) = self.locate(object, face, uv)?;
+        if self.parts.len() != 1 {
             return None;
         }
         let part = &self.parts[0];
@@ -287,10 +392,27 @@ impl Solution {
             }
             out
         };
-        let root = h.roots[patch as usize];
-        let right = h.leaf_at(root, uv, t, d);
-        let left = h.leaf_at(root, uv, t - 1e-9 * d, d);
-        Some((eval_at(left, t), eval_at(right, t)))
+        let side = |p: u32| {
+            let root = h.roots[p as usize];
+            let right = h.leaf_at(root, uv, t, d);
+            let left = h.leaf_at(root, uv, t - 1e-9 * d, d);
+            (eval_at(left, t), eval_at(right, t))
+        };
+        let (mut left, mut right) = side(patch);
+        if let Some(&back) = self.back_of.get(&patch) {
+            // What the back of a two-sided face reflects (see Solution::leaf_value).
+            let (bl, br) = side(back);
+            let root = h.roots[back as usize];
+            let (el, er) = (
+                emission_at(h, tr, h.leaf_at(root, uv, t - 1e-9 * d, d), t),
+                emission_at(h, tr, h.leaf_at(root, uv, t, d), t),
+            );
+            for ch in 0..3 {
+                left[ch] += bl[ch] - el[ch];
+                right[ch] += br[ch] - er[ch];
+            }
+        }
+        Some((left, right))
     }
 
     /// Area-weighted mean over all leaves of (radiance, emission) at frame index `frame`:
@@ -413,22 +535,14 @@ impl Solution {
                 .into_par_iter()
                 .map(|frame| {
                     let part = this.part_for(frame);
-                    let h = &part.hierarchy;
                     let t = this.frames.time(frame);
                     let raw: Vec<([f64; 3], f64)> = slots
                         .iter()
                         .map(|&(f, uv, _)| {
-                            let p = this.patch_of[oi][f];
-                            if p == u32::MAX {
+                            let Some((p, on_patch)) = this.locate(oi, f, uv) else {
                                 return ([0.0; 3], 0.0);
-                            }
-                            let leaf = h.leaf_at(
-                                h.roots[p as usize],
-                                uv,
-                                t,
-                                part.transport.clock.duration,
-                            );
-                            let area = h.get(leaf).area;
+                            };
+                            let (value, area) = this.leaf_value(part, p, on_patch, t);
                             if part.final_gather {
                                 // A point 1 % of the way in from the corner: at the corner
                                 // itself shadow rays graze the neighbouring faces.
@@ -443,7 +557,7 @@ impl Solution {
                                     return (v, area);
                                 }
                             }
-                            (part.transport.eval(h, leaf, t), area)
+                            (value, area)
                         })
                         .collect();
                     let mut out = Vec::with_capacity(slots.len() * 3);

@@ -91,11 +91,56 @@ pub struct Object {
     pub emission_scale: Vec<f64>,
     /// world_from_object per frame (1 entry = static).
     pub world_from_object: Vec<Matrix4>,
-    /// Faces emit and receive on both sides with one radiance, like a thin sheet (default: front
-    /// side only, counter-clockwise).
+    /// Faces receive and emit on both sides, each side with the light that reaches it, as
+    /// Cycles shades an opaque surface (default: the front only, counter-clockwise). Each face
+    /// is solved as two one-sided faces back to back, so nothing leaks through it; its output
+    /// is the front's radiance plus the light the back reflects: a face lit on one side shows
+    /// that side, one lit on both the sum of what both reflect.
     #[serde(default)]
     pub two_sided: bool,
+    /// One-sided faces receive and emit on their back instead of their front (as if every face's
+    /// winding were reversed): a closed room modelled with outward normals, lit from inside.
+    #[serde(default)]
+    pub flip_normals: bool,
 }
+
+impl Object {
+    /// Whether `world_from_object` mirrors the object (a negative determinant, such as a
+    /// scale of (−1, 1, 1)). The handedness is the same at every frame of a valid scene.
+    #[must_use]
+    pub fn mirrored(&self) -> bool {
+        self.world_from_object
+            .first()
+            .is_some_and(|m| determinant3(m) < 0.0)
+    }
+
+    /// Whether the side that receives and emits is the back of the faces' counter-clockwise
+    /// winding: [`Object::flip_normals`], reversed again by a mirroring transform. A mirror
+    /// reverses the winding of every face in the world, and Blender (Cycles) keeps the normal
+    /// pointing where it pointed before the mirror, so a mirrored object faces where its
+    /// unmirrored copy does.
+    #[must_use]
+    pub fn front_reversed(&self) -> bool {
+        self.flip_normals != self.mirrored()
+    }
+}
+
+/// Determinant of the 3×3 linear part of a row-major affine matrix.
+#[must_use]
+pub fn determinant3(m: &Matrix4) -> f64 {
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+/// Largest emitted radiance, light intensity (× colour) or sun irradiance a scene may hold:
+/// far beyond any physical source (the sun's radiance is about 2·10⁷ W·sr⁻¹·m⁻²), and small
+/// enough that sums, products with form factors and the f32 output stay finite.
+pub const MAX_RADIANCE: f64 = 1e20;
+
+/// Largest distance from the origin (metres) a vertex may reach at any frame, and largest
+/// light position coordinate: squared distances and areas stay far from overflow.
+pub const MAX_COORDINATE: f64 = 1e15;
 
 /// Kind of an analytic light.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -156,9 +201,37 @@ fn default_version() -> u32 {
 /// What validation found that is not an error.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ValidationReport {
-    /// Faces with (near) zero area, skipped: (object index, face index).
+    /// Every face the solve skips, (object index, face index): the zero-area ones and the
+    /// duplicates of [`ValidationReport::duplicate_faces`].
     pub skipped_faces: Vec<(usize, usize)>,
+    /// Faces with (near) zero area, skipped: (object index, face index).
+    pub degenerate_faces: Vec<(usize, usize)>,
+    /// Faces that coincide with an earlier face moving with them, skipped so that their light
+    /// is not counted twice; the output gives them the radiance of the face they duplicate.
+    pub duplicate_faces: Vec<DuplicateFace>,
+    /// What the user should know, one message each, naming the objects or lights.
+    pub warnings: Vec<String>,
 }
+
+/// A face that coincides with another face of the scene at every frame (the same corners in the
+/// world, the two objects moving together).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DuplicateFace {
+    /// The skipped face: (object index, face index).
+    pub face: (usize, usize),
+    /// The face kept in its place: (object index, face index).
+    pub twin: (usize, usize),
+    /// For each corner of the skipped face, the corner of the twin at the same place.
+    pub corner_map: [u8; 4],
+}
+
+/// Relative area below which a face counts as degenerate: area ≤ this × (longest edge)², a
+/// measure of the face's own shape (collinear or coincident corners), independent of where the
+/// face is and of what else is in the scene.
+pub const DEGENERATE_AREA: f64 = 1e-12;
+
+/// Relative distance (of the face's longest edge) within which corners of two faces coincide.
+const COINCIDENT: f64 = 1e-6;
 
 impl Scene {
     /// An empty scene over `count` frames starting at frame `start`.
@@ -220,6 +293,7 @@ impl Scene {
             emission_scale: Vec::new(),
             world_from_object,
             two_sided: false,
+            flip_normals: false,
         });
         self.objects.len() - 1
     }
@@ -236,8 +310,9 @@ impl Scene {
         self.objects.iter().map(|o| o.mesh.face_sizes.len()).sum()
     }
 
-    /// Check everything a solve relies on (DESIGN.md §6). Zero-area faces are skipped and
-    /// listed in the report; an error is returned if nothing usable is left.
+    /// Check everything a solve relies on (DESIGN.md §6). Zero-area faces (judged by each face's
+    /// own shape) and duplicated faces are skipped and listed in the report with a warning
+    /// naming their objects; an error is returned if nothing usable is left.
     ///
     /// # Errors
     /// The first problem found, naming the object, face, light or frame.
@@ -255,57 +330,340 @@ impl Scene {
             )));
         }
         let mut report = ValidationReport::default();
-        let mut scene_min = [f64::INFINITY; 3];
-        let mut scene_max = [f64::NEG_INFINITY; 3];
-        for (oi, obj) in self.objects.iter().enumerate() {
+        for obj in &self.objects {
             validate_object(obj, fr)?;
-            for m in &obj.world_from_object {
-                for p in &obj.mesh.positions {
-                    let w = apply(m, *p);
-                    for a in 0..3 {
-                        scene_min[a] = scene_min[a].min(w[a]);
-                        scene_max[a] = scene_max[a].max(w[a]);
-                    }
-                }
-            }
-            let _ = oi;
         }
-        let diag2: f64 = (0..3)
-            .map(|a| (scene_max[a] - scene_min[a]).powi(2))
-            .sum::<f64>()
-            .max(f64::MIN_POSITIVE);
         let mut usable = 0usize;
+        let mut faceless = Vec::new();
+        let mut degenerate_only = Vec::new();
         for (oi, obj) in self.objects.iter().enumerate() {
+            let before = report.degenerate_faces.len();
             let mut offset = 0usize;
             for (fi, &n) in obj.mesh.face_sizes.iter().enumerate() {
                 let idx = &obj.mesh.face_indices[offset..offset + n as usize];
                 offset += n as usize;
                 let pts: Vec<[f64; 3]> = idx
                     .iter()
-                    .map(|&i| apply(&obj.world_from_object[0], obj.mesh.positions[i as usize]))
+                    .map(|&i| obj.mesh.positions[i as usize])
                     .collect();
-                if polygon_area(&pts) <= 1e-12 * diag2 {
-                    report.skipped_faces.push((oi, fi));
+                if degenerate(&pts) {
+                    report.degenerate_faces.push((oi, fi));
                 } else {
                     usable += 1;
                 }
+            }
+            let skipped = report.degenerate_faces.len() - before;
+            if obj.mesh.face_sizes.is_empty() {
+                faceless.push(obj.name.as_str());
+            } else if skipped == obj.mesh.face_sizes.len() {
+                degenerate_only.push(obj.name.as_str());
+            } else if skipped > 0 {
+                report.warnings.push(format!(
+                    "object '{}': {skipped} of its {} faces have zero area and were skipped ({})",
+                    obj.name,
+                    obj.mesh.face_sizes.len(),
+                    list_faces(report.degenerate_faces[before..].iter().map(|f| f.1))
+                ));
             }
         }
         if usable == 0 {
             return Err(Error::EmptyScene(if self.objects.is_empty() {
                 "the scene has no object".into()
             } else {
-                format!(
-                    "no face with a non-zero area is left ({} skipped)",
-                    report.skipped_faces.len()
-                )
+                let mut parts = Vec::new();
+                if !degenerate_only.is_empty() {
+                    parts.push(format!(
+                        "every face of {} has zero area",
+                        list_names(&degenerate_only)
+                    ));
+                }
+                if !faceless.is_empty() {
+                    parts.push(format!("{} has no faces", list_names(&faceless)));
+                }
+                format!("no face with a non-zero area is left: {}", parts.join("; "))
             }));
+        }
+        for name in &degenerate_only {
+            report.warnings.push(format!(
+                "object '{name}': every face has zero area; the object is skipped"
+            ));
+        }
+        if !faceless.is_empty() {
+            report.warnings.push(format!(
+                "{} has no faces and is skipped",
+                list_names(&faceless)
+            ));
         }
         for light in &self.lights {
             validate_light(light, fr)?;
         }
+        report.duplicate_faces = self.duplicate_faces(&report.degenerate_faces);
+        self.warn_duplicates(&report.duplicate_faces, &mut report.warnings);
+        report.skipped_faces = report.degenerate_faces.clone();
+        report
+            .skipped_faces
+            .extend(report.duplicate_faces.iter().map(|d| d.face));
+        report.skipped_faces.sort_unstable();
+        if !self.emits_light() {
+            report.warnings.push(
+                "nothing in the scene emits light (no light with a non-zero intensity, no face \
+                 with a non-zero emission): every radiance is zero"
+                    .into(),
+            );
+        }
         Ok(report)
     }
+
+    /// Whether anything emits: a light with a non-zero colour × intensity at some frame, or a
+    /// face with a non-zero emission whose object's emission scale is not zero throughout.
+    #[must_use]
+    pub fn emits_light(&self) -> bool {
+        let light = self.lights.iter().any(|l| {
+            let n = l.color.len().max(l.intensity.len());
+            (0..n).any(|i| {
+                let c = track(&l.color, i).unwrap_or([0.0; 3]);
+                let s = track(&l.intensity, i).unwrap_or(0.0);
+                s > 0.0 && c.iter().any(|v| *v > 0.0)
+            })
+        });
+        light
+            || self.objects.iter().any(|o| {
+                (o.emission_scale.is_empty() || o.emission_scale.iter().any(|s| *s > 0.0))
+                    && o.emission.iter().any(|e| e.iter().any(|v| *v > 0.0))
+            })
+    }
+
+    /// Faces that coincide with another face moving with them (same object, or objects with
+    /// identical `world_from_object` tracks): the same corners in the world within a millionth
+    /// of the face's size. Of each set of coincident faces the one with the largest emission is
+    /// kept (the first one on a tie). `degenerate` faces are left out.
+    #[must_use]
+    pub fn duplicate_faces(&self, degenerate: &[(usize, usize)]) -> Vec<DuplicateFace> {
+        use std::collections::{HashMap, HashSet};
+        let skip: HashSet<(usize, usize)> = degenerate.iter().copied().collect();
+        // Objects grouped by identical motion.
+        let mut groups: HashMap<Vec<u64>, Vec<usize>> = HashMap::new();
+        for (oi, o) in self.objects.iter().enumerate() {
+            let key = o
+                .world_from_object
+                .iter()
+                .flatten()
+                .flatten()
+                .map(|v| v.to_bits())
+                .collect();
+            groups.entry(key).or_default().push(oi);
+        }
+        let mut groups: Vec<Vec<usize>> = groups.into_values().collect();
+        groups.sort_unstable();
+        let mut out = Vec::new();
+        for group in groups {
+            // Key: the face's size class and its corners quantised on a grid of a millionth of
+            // that size, sorted. Faces with equal keys are compared corner by corner.
+            type Key = (i32, Vec<[i64; 3]>);
+            type Face = ((usize, usize), Vec<[f64; 3]>, [f64; 3], bool);
+            let mut buckets: HashMap<Key, Vec<Face>> = HashMap::new();
+            for &oi in &group {
+                let o = &self.objects[oi];
+                let m = o.world_from_object[0];
+                let mut offset = 0usize;
+                for (fi, &n) in o.mesh.face_sizes.iter().enumerate() {
+                    let idx = &o.mesh.face_indices[offset..offset + n as usize];
+                    offset += n as usize;
+                    if skip.contains(&(oi, fi)) {
+                        continue;
+                    }
+                    let pts: Vec<[f64; 3]> = idx
+                        .iter()
+                        .map(|&i| apply(&m, o.mesh.positions[i as usize]))
+                        .collect();
+                    let size = longest_edge(&pts);
+                    if !(size > 0.0 && size.is_finite()) {
+                        continue;
+                    }
+                    let class = (size * COINCIDENT).log2().floor() as i32;
+                    let step = 2f64.powi(class);
+                    let q: Vec<[i64; 3]> = pts
+                        .iter()
+                        .map(|p| p.map(|v| (v / step).round()))
+                        .take_while(|c| c.iter().all(|v| v.abs() < 9e15))
+                        .map(|c| c.map(|v| v as i64))
+                        .collect();
+                    if q.len() != pts.len() {
+                        continue; // beyond f64 resolution at this size: not compared
+                    }
+                    let mut q = q;
+                    q.sort_unstable();
+                    // The side that receives: the winding's normal, reversed by a mirror or
+                    // flip_normals (the same for every object of the group but flip_normals).
+                    let mut front = vector_area(&pts);
+                    if o.front_reversed() {
+                        front = front.map(|v| -v);
+                    }
+                    buckets.entry((class, q)).or_default().push((
+                        (oi, fi),
+                        pts,
+                        front,
+                        o.two_sided,
+                    ));
+                }
+            }
+            for faces in buckets.into_values().filter(|b| b.len() > 1) {
+                // Split the bucket into sets of faces that coincide with each other.
+                let mut sets: Vec<Vec<usize>> = Vec::new();
+                // Two one-sided faces back to back are a wall lit on both sides, not a
+                // duplicate: each receives on its own side.
+                for (i, (_, pts, front, two)) in faces.iter().enumerate() {
+                    let tol = COINCIDENT * longest_edge(pts);
+                    match sets.iter_mut().find(|set| {
+                        let other = &faces[set[0]];
+                        let same_side = (0..3).map(|k| front[k] * other.2[k]).sum::<f64>() > 0.0;
+                        (same_side || *two || other.3) && corner_map(pts, &other.1, tol).is_some()
+                    }) {
+                        Some(set) => set.push(i),
+                        None => sets.push(vec![i]),
+                    }
+                }
+                for set in sets.into_iter().filter(|s| s.len() > 1) {
+                    let keep = set
+                        .iter()
+                        .copied()
+                        .min_by(|&a, &b| {
+                            let (ea, eb) = (
+                                self.face_emission(faces[a].0),
+                                self.face_emission(faces[b].0),
+                            );
+                            eb.total_cmp(&ea).then(faces[a].0.cmp(&faces[b].0))
+                        })
+                        .unwrap_or(set[0]);
+                    for &i in set.iter().filter(|&&i| i != keep) {
+                        let tol = 2.0 * COINCIDENT * longest_edge(&faces[i].1);
+                        out.push(DuplicateFace {
+                            face: faces[i].0,
+                            twin: faces[keep].0,
+                            corner_map: corner_map(&faces[i].1, &faces[keep].1, tol)
+                                .unwrap_or([0, 1, 2, 3]),
+                        });
+                    }
+                }
+            }
+        }
+        out.sort_unstable_by_key(|d| d.face);
+        out
+    }
+
+    fn face_emission(&self, (oi, fi): (usize, usize)) -> f64 {
+        self.objects[oi].emission[fi]
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
+    }
+
+    fn warn_duplicates(&self, dups: &[DuplicateFace], warnings: &mut Vec<String>) {
+        let mut pairs: Vec<((usize, usize), Vec<usize>)> = Vec::new();
+        for d in dups {
+            let key = (d.face.0, d.twin.0);
+            match pairs.iter_mut().find(|p| p.0 == key) {
+                Some(p) => p.1.push(d.face.1),
+                None => pairs.push((key, vec![d.face.1])),
+            }
+        }
+        for ((o, t), faces) in pairs {
+            let (name, twin) = (&self.objects[o].name, &self.objects[t].name);
+            let whom = if o == t {
+                "other faces of the same object".to_string()
+            } else {
+                format!("faces of object '{twin}'")
+            };
+            warnings.push(format!(
+                "object '{name}': {} faces coincide with {whom} and were skipped, so that their \
+                 light is not counted twice; they show the radiance of the faces they duplicate ({})",
+                faces.len(),
+                list_faces(faces.iter().copied())
+            ));
+        }
+    }
+}
+
+/// Vector area of a polygon, ½ Σᵢ (pᵢ − p₀) × (pᵢ₊₁ − p₀): its right-hand normal × area.
+fn vector_area(pts: &[[f64; 3]]) -> [f64; 3] {
+    let mut s = [0.0; 3];
+    for i in 1..pts.len().saturating_sub(1) {
+        let a = sub(pts[i], pts[0]);
+        let b = sub(pts[i + 1], pts[0]);
+        s[0] += 0.5 * (a[1] * b[2] - a[2] * b[1]);
+        s[1] += 0.5 * (a[2] * b[0] - a[0] * b[2]);
+        s[2] += 0.5 * (a[0] * b[1] - a[1] * b[0]);
+    }
+    s
+}
+
+/// Whether a polygon (object space) has no usable area: collinear or coincident corners,
+/// area ≤ [`DEGENERATE_AREA`] × (longest edge)², or a non-finite area.
+fn degenerate(pts: &[[f64; 3]]) -> bool {
+    let edge = longest_edge(pts);
+    let area = polygon_area(pts);
+    !(edge > 0.0 && area.is_finite() && area > DEGENERATE_AREA * edge * edge)
+}
+
+fn longest_edge(pts: &[[f64; 3]]) -> f64 {
+    let mut m = 0.0f64;
+    for i in 0..pts.len() {
+        let d = sub(pts[(i + 1) % pts.len()], pts[i]);
+        m = m.max((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+    }
+    m
+}
+
+/// For each corner of `a`, the corner of `b` within `tol` of it, when the two polygons have the
+/// same corners (each corner of `b` used once).
+fn corner_map(a: &[[f64; 3]], b: &[[f64; 3]], tol: f64) -> Option<[u8; 4]> {
+    if a.len() != b.len() {
+        return None;
+    }
+    let mut map = [0u8, 1, 2, 3];
+    let mut used = [false; 4];
+    for (i, p) in a.iter().enumerate() {
+        let j = (0..b.len()).find(|&j| {
+            let d = sub(*p, b[j]);
+            !used[j] && (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() <= tol
+        })?;
+        used[j] = true;
+        map[i] = j as u8;
+    }
+    Some(map)
+}
+
+/// "faces 1, 5, 9" (at most eight listed).
+fn list_faces(faces: impl Iterator<Item = usize>) -> String {
+    let all: Vec<usize> = faces.collect();
+    let shown: Vec<String> = all.iter().take(8).map(ToString::to_string).collect();
+    let more = if all.len() > 8 {
+        format!(" and {} more", all.len() - 8)
+    } else {
+        String::new()
+    };
+    format!(
+        "face{} {}{more}",
+        if all.len() == 1 { "" } else { "s" },
+        shown.join(", ")
+    )
+}
+
+/// "objects 'A', 'B' and 'C'" (at most eight named).
+fn list_names(names: &[&str]) -> String {
+    let shown: Vec<String> = names.iter().take(8).map(|n| format!("'{n}'")).collect();
+    let text = if names.len() > 8 {
+        format!("{} and {} more", shown.join(", "), names.len() - 8)
+    } else if shown.len() > 1 {
+        format!(
+            "{} and {}",
+            shown[..shown.len() - 1].join(", "),
+            shown[shown.len() - 1]
+        )
+    } else {
+        shown.join("")
+    };
+    format!("object{} {text}", if names.len() == 1 { "" } else { "s" })
 }
 
 fn check_track_len(
@@ -402,6 +760,15 @@ fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
                 reason: format!("emission {le:?} must be finite and ≥ 0"),
             });
         }
+        if le.iter().any(|v| *v > MAX_RADIANCE) {
+            return Err(Error::InvalidMaterial {
+                object: name.clone(),
+                face: fi,
+                reason: format!(
+                    "emission {le:?} is too large: emitted radiance is limited to {MAX_RADIANCE:e} W·sr⁻¹·m⁻²"
+                ),
+            });
+        }
     }
     check_track_len(
         &format!("object '{name}'"),
@@ -410,6 +777,12 @@ fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
         fr.count,
         true,
     )?;
+    let peak = obj
+        .emission
+        .iter()
+        .flatten()
+        .copied()
+        .fold(0.0f64, f64::max);
     for (i, s) in obj.emission_scale.iter().enumerate() {
         if !(s.is_finite() && *s >= 0.0) {
             return Err(Error::InvalidMaterial {
@@ -418,6 +791,17 @@ fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
                 reason: format!(
                     "emission_scale at frame {} is {s}; must be finite and ≥ 0",
                     fr.number(i)
+                ),
+            });
+        }
+        if s * peak > MAX_RADIANCE {
+            return Err(Error::InvalidMaterial {
+                object: name.clone(),
+                face: 0,
+                reason: format!(
+                    "emission_scale {s} at frame {} makes the emission {:e}, more than the limit of {MAX_RADIANCE:e} W·sr⁻¹·m⁻²",
+                    fr.number(i),
+                    s * peak
                 ),
             });
         }
@@ -437,6 +821,16 @@ fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
         fr.count,
         false,
     )?;
+    // Object-space box of the vertices the faces use, for the placement bound below.
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for &vi in &mesh.face_indices {
+        let p = mesh.positions[vi as usize];
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    let first_mirrored = obj.world_from_object.first().map(|m| determinant3(m) < 0.0);
     for (i, m) in obj.world_from_object.iter().enumerate() {
         let frame = fr.number(i);
         if !m.iter().flatten().all(|v| v.is_finite()) {
@@ -451,6 +845,42 @@ fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
             frame,
             reason,
         })?;
+        if first_mirrored != Some(determinant3(m) < 0.0) {
+            let (now, then) = if determinant3(m) < 0.0 {
+                ("mirrored", "not")
+            } else {
+                ("not mirrored", "it is")
+            };
+            return Err(Error::InvalidTransform {
+                object: name.clone(),
+                frame,
+                reason: format!(
+                    "{now} (the sign of its determinant) while at frame {} {then}: an object may \
+                     be mirrored for the whole animation, but a scale that changes sign during it \
+                     passes through zero",
+                    fr.start
+                ),
+            });
+        }
+        if lo[0].is_finite() {
+            for k in 0..8 {
+                let c = [
+                    if k & 1 == 0 { lo[0] } else { hi[0] },
+                    if k & 2 == 0 { lo[1] } else { hi[1] },
+                    if k & 4 == 0 { lo[2] } else { hi[2] },
+                ];
+                let w = apply(m, c);
+                if !w.iter().all(|v| v.abs() <= MAX_COORDINATE) {
+                    return Err(Error::InvalidTransform {
+                        object: name.clone(),
+                        frame,
+                        reason: format!(
+                            "placing vertices at {w:?}, farther than {MAX_COORDINATE:e} m from the origin"
+                        ),
+                    });
+                }
+            }
+        }
     }
     Ok(())
 }
@@ -480,22 +910,25 @@ fn validate_light(light: &Light, fr: FrameRange) -> Result<()> {
     ] {
         check_track_len(&owner, what, len, fr.count, true)?;
     }
-    for (i, p) in light
-        .position
-        .iter()
-        .chain(light.direction.iter())
-        .chain(light.color.iter())
-        .enumerate()
-    {
-        if !p.iter().all(|v| v.is_finite()) {
+    // A point light has no direction and a sun no position: those tracks are not used.
+    let used: [(&str, &[[f64; 3]], bool); 3] = [
+        ("position", &light.position, needs_pos),
+        ("direction", &light.direction, needs_dir),
+        ("color", &light.color, true),
+    ];
+    for (what, values, needed) in used {
+        if let Some(i) = values
+            .iter()
+            .position(|p| needed && !p.iter().all(|v| v.is_finite()))
+        {
             return Err(Error::NonFinite {
                 owner: owner.clone(),
-                what: "position/direction/color".into(),
-                frame: Some(fr.number(i % fr.count.max(1))),
+                what: what.into(),
+                frame: Some(fr.number(i)),
             });
         }
     }
-    for (i, d) in light.direction.iter().enumerate() {
+    for (i, d) in light.direction.iter().enumerate().filter(|_| needs_dir) {
         if (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() < 1e-12 {
             return Err(bad(format!("zero direction at frame {}", fr.number(i))));
         }
@@ -509,6 +942,26 @@ fn validate_light(light: &Light, fr: FrameRange) -> Result<()> {
         if !(v.is_finite() && *v >= 0.0) {
             return Err(bad(format!(
                 "intensity {v} at frame {} must be finite and ≥ 0",
+                fr.number(i)
+            )));
+        }
+    }
+    let n = light.color.len().max(light.intensity.len());
+    for i in 0..n {
+        let c = track(&light.color, i).unwrap_or([0.0; 3]);
+        let s = track(&light.intensity, i).unwrap_or(0.0);
+        let peak = c.iter().fold(0.0f64, |m, v| m.max(v * s));
+        if peak > MAX_RADIANCE || c.iter().any(|v| *v > MAX_RADIANCE) {
+            return Err(bad(format!(
+                "colour × intensity {peak:e} at frame {} is too large (the limit is {MAX_RADIANCE:e})",
+                fr.number(i)
+            )));
+        }
+    }
+    for (i, p) in light.position.iter().enumerate().filter(|_| needs_pos) {
+        if p.iter().any(|v| v.abs() > MAX_COORDINATE) {
+            return Err(bad(format!(
+                "position {p:?} at frame {} is farther than {MAX_COORDINATE:e} m from the origin",
                 fr.number(i)
             )));
         }

@@ -119,6 +119,7 @@ struct Solver<'a> {
 /// # Errors
 /// Invalid scene or settings (naming the culprit), [`Error::MemoryBudget`], [`Error::Cancelled`].
 pub fn solve(scene: &Scene, settings: &Settings, progress: &Progress) -> Result<Solution> {
+    crate::budget::check(scene, settings)?;
     settings.validate()?;
     let report = scene.validate()?;
     let pool = rayon::ThreadPoolBuilder::new()

@@ -549,7 +549,7 @@ impl Transport {
                 if skipped.contains(&(oi, fi)) {
                     continue;
                 }
-                patches.push(Patch {
+                let front = Patch {
                     object: oi as u32,
                     face: fi as u32,
                     motion: mi as u32,
@@ -557,8 +557,21 @@ impl Transport {
                     n: n as u8,
                     rho: obj.reflectance[fi],
                     emission: obj.emission[fi],
-                    two_sided: obj.two_sided,
-                });
+                    two_sided: false,
+                    flipped: obj.front_reversed(),
+                };
+                if obj.two_sided {
+                    // Each side its own one-sided patch, as Cycles shades an opaque surface:
+                    // the back follows the front (output.rs adds what it reflects).
+                    let back = Patch {
+                        flipped: !front.flipped,
+                        ..front.clone()
+                    };
+                    patches.push(front);
+                    patches.push(back);
+                } else {
+                    patches.push(front);
+                }
             }
             if lo.x.is_finite() {
                 let (a, b) = motions[mi].bounds_over(lo, hi, 0.0, clock.duration);

@@ -987,6 +987,7 @@ mod tests {
             rho: [0.5; 3],
             emission: [0.0; 3],
             two_sided: false,
+            flipped: false,
         };
         // Object 0 at z = 0, object 1 at z = 2 (the link's ends), object 2 at z = 1 between
         // them, object 3 moving (identity motion stands in; its swept box is given).

@@ -624,3 +624,543 @@ fn clustered_three_boxes_balance_power() {
     eprintln!("relative imbalance {rel:.4} (bound {bound:.4})");
     assert!(rel.abs() < bound, "{ab:?} vs {e:?} (bound {bound})");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Issue 20: inputs that used to bake silently wrong. Each case gives the right answer, a
+// warning naming the objects, or a typed error before solving.
+// ---------------------------------------------------------------------------------------------
+
+/// A 4 × 4 × 3 m room (one-sided, normals in) lit by a point light under its ceiling, with a
+/// 1 m cube standing in its middle placed by `cube` (the cube's mesh is centred on x = y = 0, so
+/// a mirror in x leaves its world geometry where it was).
+fn room_with_cube(cube: Vec<Matrix4>) -> Scene {
+    let mut s = Scene::new(1, cube.len(), 24.0);
+    s.add_object(
+        "room",
+        box_mesh([0.0; 3], [4.0, 4.0, 3.0], true),
+        [0.6; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    s.add_object(
+        "cube",
+        box_mesh([-0.5, -0.5, 0.0], [0.5, 0.5, 1.0], false),
+        [0.7; 3],
+        [0.0; 3],
+        cube,
+    );
+    s.add_light(sthr::Light {
+        name: "lamp".into(),
+        kind: sthr::LightKind::Point,
+        position: vec![[2.0, 2.0, 2.6]],
+        direction: vec![],
+        color: vec![[1.0; 3]],
+        intensity: vec![50.0],
+    });
+    s
+}
+
+fn mirror_x(m: Matrix4) -> Matrix4 {
+    let mut r = m;
+    for row in &mut r {
+        row[0] = -row[0];
+    }
+    r
+}
+
+/// Mean corner radiance of each face of object `o` at frame 0.
+fn face_means(s: &Solution, o: usize, face_sizes: &[u32]) -> Vec<f64> {
+    let r = s.corner_radiance(o);
+    let mut out = Vec::new();
+    let mut c = 0usize;
+    for &n in face_sizes {
+        let sum: f64 = (c..c + n as usize)
+            .map(|k| (0..3).map(|ch| f64::from(r[3 * k + ch])).sum::<f64>() / 3.0)
+            .sum();
+        out.push(sum / f64::from(n));
+        c += n as usize;
+    }
+    out
+}
+
+/// Scale (−1, 1, 1) mirrors the cube onto itself: Blender keeps a mirrored object's normals
+/// outward, so it must bake as the unmirrored cube does (it baked black, its faces turned
+/// inward by the reversed winding). Mirrored faces swap places with their mirror images,
+/// which by the scene's symmetry in x receive the same light; the tolerance is the threshold ε
+/// of the radiance scale (two solutions of the same scene each within ε of the exact one).
+#[test]
+fn mirrored_objects_bake_like_their_unmirrored_copy() {
+    let place = translation(2.0, 2.0, 0.0);
+    let settings = Settings::default();
+    let plain = run(&room_with_cube(vec![place]), &settings);
+    let mirrored_scene = room_with_cube(vec![mirror_x(place)]);
+    assert!(mirrored_scene.objects[1].mirrored());
+    let mirrored = run(&mirrored_scene, &settings);
+    let sizes = &mirrored_scene.objects[1].mesh.face_sizes;
+    let (a, b) = (
+        face_means(&plain, 1, sizes),
+        face_means(&mirrored, 1, sizes),
+    );
+    let peak = a.iter().copied().fold(0.0, f64::max);
+    assert!(peak > 0.0);
+    // Faces 3 (+x) and 5 (−x) trade places under the mirror; the others map onto themselves.
+    for (f, g) in [(0, 0), (1, 1), (2, 2), (3, 5), (4, 4), (5, 3)] {
+        assert!(
+            (a[f] - b[g]).abs() <= settings.threshold * peak,
+            "face {f}: unmirrored {} mirrored {} (peak {peak})",
+            a[f],
+            b[g]
+        );
+    }
+    // The room sees the same light bounce off the cube.
+    let room = |s: &Solution| face_means(s, 0, &[4; 6]).iter().sum::<f64>() / 6.0;
+    assert!((room(&plain) - room(&mirrored)).abs() <= settings.threshold * room(&plain));
+    // Negating y and z is a rotation by 180° about x, not a mirror: det diag(1, −1, −1) = +1.
+    let mut rot = place;
+    for row in &mut rot {
+        row[1] = -row[1];
+        row[2] = -row[2];
+    }
+    assert!(!room_with_cube(vec![rot]).objects[1].mirrored());
+}
+
+/// A scene file holds the same world_from_object: a mirrored object read from JSON faces out
+/// too (CLI users), and `flip_normals` round-trips.
+#[test]
+fn mirrored_objects_from_a_scene_file() {
+    let mut scene = room_with_cube(vec![mirror_x(translation(2.0, 2.0, 0.0))]);
+    scene.objects[0].flip_normals = false;
+    let back = Scene::from_json(&scene.to_json()).expect("parse");
+    assert_eq!(back, scene);
+    let sol = run(&back, &Settings::default());
+    let plain = run(
+        &room_with_cube(vec![translation(2.0, 2.0, 0.0)]),
+        &Settings::default(),
+    );
+    let (a, b) = (face_means(&plain, 1, &[4; 6]), face_means(&sol, 1, &[4; 6]));
+    eprintln!("plain {a:?}\nmirrored {b:?}");
+    // The top (face 1) maps onto itself under the mirror.
+    assert!(
+        (a[1] - b[1]).abs() <= Settings::default().threshold * a[1],
+        "the mirrored cube's top faces the lamp: {} vs {}",
+        b[1],
+        a[1]
+    );
+}
+
+/// A transform whose determinant changes sign during the animation (scale −1 → 1 passes
+/// through 0) is refused before solving, naming the object and the frame.
+#[test]
+fn handedness_change_during_the_animation_is_an_error() {
+    let place = translation(2.0, 2.0, 0.0);
+    let scene = room_with_cube(vec![place, place, mirror_x(place)]);
+    match scene.validate() {
+        Err(e @ Error::InvalidTransform { .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains("'cube'") && msg.contains("frame 3"), "{msg}");
+        }
+        other => panic!("expected an invalid transform, got {other:?}"),
+    }
+}
+
+/// A room modelled with outward normals (Blender's default cube scaled up) is black from
+/// inside one-sided; `flip_normals` makes it the inward room, and two-sided receives inside.
+#[test]
+fn outward_room_with_flip_normals_or_two_sided() {
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    let inward = run(&scene, &Settings::default());
+    scene.objects[0].mesh = box_mesh([0.0; 3], [4.0, 4.0, 3.0], false);
+    let black = run(&scene, &Settings::default());
+    assert!(black.corner_radiance(0).iter().all(|v| *v == 0.0));
+    let room = |s: &Solution| face_means(s, 0, &[4; 6]).iter().sum::<f64>() / 6.0;
+    scene.objects[0].flip_normals = true;
+    let flipped = run(&scene, &Settings::default());
+    let eps = Settings::default().threshold;
+    assert!((room(&flipped) - room(&inward)).abs() <= eps * room(&inward));
+    scene.objects[0].flip_normals = false;
+    scene.objects[0].two_sided = true;
+    let two = run(&scene, &Settings::default());
+    assert!((room(&two) - room(&inward)).abs() <= eps * room(&inward));
+}
+
+/// A 2 m plane 10⁶ m (and 10⁷ m) away used to make every face of the Cornell box "degenerate"
+/// (areas compared with the whole scene's diagonal): all black, or "empty scene" naming nothing.
+/// Degeneracy is each face's own shape now, and the box bakes as it does alone.
+#[test]
+fn a_far_away_object_does_not_make_faces_degenerate() {
+    let base = scenes::cornell(1);
+    let alone = run(&base, &Settings::default());
+    for far in [1e6, 1e7] {
+        let mut scene = base.clone();
+        scene.add_object(
+            "far_plane",
+            quad_mesh([
+                [0.0, 0.0, 0.0],
+                [2.0, 0.0, 0.0],
+                [2.0, 2.0, 0.0],
+                [0.0, 2.0, 0.0],
+            ]),
+            [0.5; 3],
+            [0.0; 3],
+            vec![translation(far, 0.0, 0.0)],
+        );
+        let report = scene.validate().expect("valid");
+        assert!(
+            report.skipped_faces.is_empty(),
+            "{far}: {:?}",
+            report.warnings
+        );
+        let sol = run(&scene, &Settings::default());
+        for o in 0..base.objects.len() {
+            let (a, b) = (alone.corner_radiance(o), sol.corner_radiance(o));
+            let peak = a.iter().copied().fold(0.0f32, f32::max);
+            let worst = a
+                .iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                f64::from(worst) <= Settings::default().threshold * f64::from(peak.max(1e-6)),
+                "{far} m: object {} differs by {worst} (peak {peak})",
+                base.objects[o].name
+            );
+        }
+    }
+    // Faces that are degenerate in their own shape are skipped with a warning naming the
+    // object; when nothing is left the error names the objects.
+    let mut scene = scenes::cornell(1);
+    let o = &mut scene.objects[0];
+    o.mesh.positions.push(o.mesh.positions[0]);
+    let v = o.mesh.positions.len() as u32 - 1;
+    o.mesh.face_sizes.push(3);
+    o.mesh.face_indices.extend([0, v, 1]);
+    o.reflectance.push([0.5; 3]);
+    o.emission.push([0.0; 3]);
+    let report = scene.validate().expect("valid");
+    assert_eq!(report.degenerate_faces, vec![(0, 1)]);
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("'floor'") && w.contains("zero area")),
+        "{:?}",
+        report.warnings
+    );
+    let mut flat = Scene::new(1, 1, 24.0);
+    let line = sthr::Mesh {
+        positions: vec![[0.0; 3], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]],
+        face_sizes: vec![3],
+        face_indices: vec![0, 1, 2],
+    };
+    flat.add_object("sliver", line, [0.5; 3], [0.0; 3], vec![IDENTITY]);
+    flat.add_object(
+        "nothing",
+        sthr::Mesh::default(),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    match flat.validate() {
+        Err(e @ Error::EmptyScene(_)) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains("'sliver'") && msg.contains("'nothing'"),
+                "{msg}"
+            );
+        }
+        other => panic!("expected an empty scene, got {other:?}"),
+    }
+}
+
+/// Duplicate coincident faces used to double their reflected light (room mean +10 %). They are
+/// found (in one object and across objects moving together), skipped with a warning naming the
+/// objects, and show the radiance of the face they duplicate. Two one-sided faces back to back
+/// are a wall lit from both sides, not duplicates.
+#[test]
+fn duplicate_faces_are_counted_once() {
+    let reference_scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    let reference = run(&reference_scene, &Settings::default());
+    let room_mean = |s: &Solution| face_means(s, 0, &[4; 6]).iter().sum::<f64>() / 6.0;
+    let cube_mean = |s: &Solution| face_means(s, 1, &[4; 6]).iter().sum::<f64>() / 6.0;
+    // (a) Every face of the cube twice in its own mesh, the copy's corners rotated by one.
+    let mut scene = reference_scene.clone();
+    let cube = &mut scene.objects[1];
+    let idx = cube.mesh.face_indices.clone();
+    for f in idx.chunks(4) {
+        cube.mesh.face_sizes.push(4);
+        cube.mesh.face_indices.extend([f[1], f[2], f[3], f[0]]);
+        cube.reflectance.push([0.7; 3]);
+        cube.emission.push([0.0; 3]);
+    }
+    let report = scene.validate().expect("valid");
+    assert_eq!(report.duplicate_faces.len(), 6);
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("'cube'") && w.contains("coincide")),
+        "{:?}",
+        report.warnings
+    );
+    let sol = run(&scene, &Settings::default());
+    let eps = Settings::default().threshold;
+    assert!(
+        (room_mean(&sol) - room_mean(&reference)).abs() <= eps * room_mean(&reference),
+        "room {} vs {}",
+        room_mean(&sol),
+        room_mean(&reference)
+    );
+    // The copies show the radiance of their twins, corner by corner at the same places.
+    let r = sol.corner_radiance(1);
+    for f in 0..6 {
+        for c in 0..4 {
+            let twin_corner = 4 * f + (c + 1) % 4;
+            for ch in 0..3 {
+                assert_eq!(r[3 * (24 + 4 * f + c) + ch], r[3 * twin_corner + ch]);
+            }
+        }
+    }
+    // (b) A second object, the same cube with the same motion.
+    let mut scene = reference_scene.clone();
+    let copy = scene.objects[1].clone();
+    scene.objects.push(sthr::Object {
+        name: "cube.001".into(),
+        ..copy
+    });
+    let report = scene.validate().expect("valid");
+    assert_eq!(report.duplicate_faces.len(), 6);
+    assert!(report
+        .warnings
+        .iter()
+        .any(|w| w.contains("'cube.001'") && w.contains("'cube'")));
+    let sol = run(&scene, &Settings::default());
+    assert!((room_mean(&sol) - room_mean(&reference)).abs() <= eps * room_mean(&reference));
+    assert!((cube_mean(&sol) - cube_mean(&reference)).abs() <= eps * cube_mean(&reference));
+    assert_eq!(sol.corner_radiance(1), sol.corner_radiance(2));
+    // (c) Back to back: the cube's faces again, reversed. Not duplicates.
+    let mut scene = reference_scene.clone();
+    let cube = &mut scene.objects[1];
+    let idx = cube.mesh.face_indices.clone();
+    for f in idx.chunks(4) {
+        cube.mesh.face_sizes.push(4);
+        cube.mesh.face_indices.extend([f[3], f[2], f[1], f[0]]);
+        cube.reflectance.push([0.7; 3]);
+        cube.emission.push([0.0; 3]);
+    }
+    assert!(scene.validate().expect("valid").duplicate_faces.is_empty());
+}
+
+/// Frame counts whose per-frame memory no machine has are refused before anything is
+/// allocated (they aborted the process, exit 134): a scene declaring 2⁴⁰ (and 2⁶⁴ − 1) frames,
+/// and 10⁸ frames under a 1000 MB budget.
+#[test]
+fn huge_frame_counts_are_refused_before_solving() {
+    for count in [1usize << 40, usize::MAX] {
+        let mut scene = scenes::cornell(1);
+        scene.frames.count = count;
+        match solve(&scene, &Settings::default(), &Progress::new()) {
+            Err(e @ Error::FrameMemory { .. }) => {
+                assert!(e.to_string().contains("frames need at least"), "{e}")
+            }
+            other => panic!("expected FrameMemory, got {:?}", other.err()),
+        }
+    }
+    let mut scene = scenes::cornell(1);
+    scene.frames.count = 100_000_000;
+    let budget = Settings {
+        memory_budget_mb: Some(1000.0),
+        ..Settings::default()
+    };
+    match solve(&scene, &budget, &Progress::new()) {
+        Err(e @ Error::FrameMemory { .. }) => {
+            assert!(e.to_string().contains("memory budget of 1000 MB"), "{e}")
+        }
+        other => panic!("expected FrameMemory, got {:?}", other.err()),
+    }
+}
+
+/// Magnitudes that overflow to +inf are refused (an emission of 1e308 exited 0 with +inf
+/// everywhere), and a point light's direction is not looked at (a point light scaled to zero
+/// on one axis was refused as "non-finite").
+#[test]
+fn magnitudes_are_validated_and_point_lights_ignore_direction() {
+    let mut scene = scenes::cornell(1);
+    let light = scene
+        .objects
+        .iter()
+        .position(|o| o.name == "light")
+        .expect("light");
+    scene.objects[light].emission[0] = [1e308; 3];
+    match scene.validate() {
+        Err(e @ Error::InvalidMaterial { .. }) => {
+            assert!(
+                e.to_string().contains("'light'") && e.to_string().contains("too large"),
+                "{e}"
+            )
+        }
+        other => panic!("expected an invalid material, got {other:?}"),
+    }
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    scene.lights[0].intensity = vec![1e300];
+    assert!(matches!(scene.validate(), Err(Error::InvalidLight { .. })));
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    scene.objects[1].world_from_object = vec![translation(1e16, 0.0, 0.0)];
+    match scene.validate() {
+        Err(e @ Error::InvalidTransform { .. }) => assert!(e.to_string().contains("'cube'"), "{e}"),
+        other => panic!("expected an invalid transform, got {other:?}"),
+    }
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    scene.lights[0].direction = vec![[f64::NAN; 3]];
+    let sol = run(&scene, &Settings::preview());
+    assert!(all_radiance(&sol).iter().all(|v| v.is_finite()));
+}
+
+/// A scene where nothing emits bakes zeros, and says so.
+#[test]
+fn a_scene_without_light_says_so() {
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    assert!(scene.validate().expect("valid").warnings.is_empty());
+    scene.lights[0].intensity = vec![0.0];
+    let report = scene.validate().expect("valid");
+    assert!(
+        report
+            .warnings
+            .iter()
+            .any(|w| w.contains("nothing in the scene emits light")),
+        "{:?}",
+        report.warnings
+    );
+    // A faceless object among others is skipped with a warning naming it.
+    let mut scene = room_with_cube(vec![translation(2.0, 2.0, 0.0)]);
+    scene.add_object(
+        "empty",
+        sthr::Mesh::default(),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let report = scene.validate().expect("valid");
+    assert!(report
+        .warnings
+        .iter()
+        .any(|w| w.contains("'empty'") && w.contains("no faces")));
+    let sol = run(&scene, &Settings::preview());
+    assert_eq!(sol.corner_radiance(2).len(), 0);
+}
+
+/// Two-sided faces are two one-sided faces back to back, each lit by what reaches its side (as
+/// Cycles shades an opaque surface). They were one "thin sheet" radiance: light leaked through
+/// them (a table top lit from above lit the floor beneath it with its own radiance), and a
+/// sheet reflected on both sides what it received on one (energy × 2ρ).
+#[test]
+fn two_sided_faces_do_not_leak_or_create_energy() {
+    let light = |z: f64| sthr::Light {
+        name: "lamp".into(),
+        kind: sthr::LightKind::Point,
+        position: vec![[0.5, 0.5, z]],
+        direction: vec![],
+        color: vec![[1.0; 3]],
+        intensity: vec![10.0],
+    };
+    // (a) A two-sided table top between a lamp and a floor: the floor under it stays dark.
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "floor",
+        quad_mesh([
+            [0.2, 0.2, 0.0],
+            [0.8, 0.2, 0.0],
+            [0.8, 0.8, 0.0],
+            [0.2, 0.8, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let top = scene.add_object(
+        "table",
+        quad_mesh([
+            [-1.0, -1.0, 0.5],
+            [2.0, -1.0, 0.5],
+            [2.0, 2.0, 0.5],
+            [-1.0, 2.0, 0.5],
+        ]),
+        [0.8; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.objects[top].two_sided = true;
+    scene.add_light(light(1.0));
+    let sol = run(&scene, &Settings::default());
+    assert!(
+        sol.corner_radiance(0).iter().all(|v| *v == 0.0),
+        "light leaked through"
+    );
+    // The table top's radiance is what its lit side reflects: exactly a one-sided top facing
+    // the lamp (the same patch with its front up).
+    let mut one = scene.clone();
+    one.objects[top].two_sided = false;
+    let (a, b) = (
+        sol.corner_radiance(top),
+        run(&one, &Settings::default())
+            .corner_radiance(top)
+            .to_vec(),
+    );
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() <= 1e-6 * y.abs().max(1.0), "{x} vs {y}");
+    }
+    // Lit from its back instead (lamp under it): the same radiance, by symmetry.
+    let mut under = one.clone();
+    under.objects[top].two_sided = true;
+    under.objects.remove(0);
+    under.lights[0] = light(0.0);
+    let mut above = one.clone();
+    above.objects.remove(0);
+    above.lights[0] = light(1.0);
+    let (u, v) = (
+        run(&under, &Settings::default()),
+        run(&above, &Settings::default()),
+    );
+    let (u, v) = (u.corner_radiance(0), v.corner_radiance(0));
+    for (x, y) in u.iter().zip(v) {
+        assert!((x - y).abs() <= 1e-5 * y.abs().max(1.0), "{x} vs {y}");
+    }
+    // (b) A closed room (ρ = 0.9, emitting walls) split by a two-sided partition of ρ = 0.9:
+    // the emitted power is absorbed (the closed-scene balance, notes/theory.md §1.7), to the
+    // threshold ε. (A thin sheet reflected 2ρ = 1.8 of what reached it.)
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "room",
+        box_mesh([0.0; 3], [2.0, 2.0, 2.0], true),
+        [0.9; 3],
+        [1.0; 3],
+        vec![IDENTITY],
+    );
+    let i = scene.add_object(
+        "partition",
+        quad_mesh([
+            [0.0, 0.0, 1.0],
+            [2.0, 0.0, 1.0],
+            [2.0, 2.0, 1.0],
+            [0.0, 2.0, 1.0],
+        ]),
+        [0.9; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.objects[i].two_sided = true;
+    let sol = run(
+        &scene,
+        &Settings {
+            max_iterations: 400,
+            ..Settings::default()
+        },
+    );
+    assert!(sol.stats.converged, "{} iterations", sol.stats.iterations);
+    let (emitted, absorbed) = sol.energy(0);
+    for ch in 0..3 {
+        assert!(
+            (absorbed[ch] - emitted[ch]).abs() <= Settings::default().threshold * emitted[ch],
+            "emitted {emitted:?} absorbed {absorbed:?}"
+        );
+    }
+}

@@ -337,6 +337,7 @@ impl MeshBuilder {
             emission_scale: Vec::new(),
             world_from_object,
             two_sided: false,
+            flip_normals: false,
         }
     }
 }
