@@ -38,6 +38,7 @@ from ._sthr import (
     Settings,
     Solution,
     __version__,
+    check_frame_memory,
     solve,
     solve_async,
 )
@@ -54,6 +55,7 @@ __all__ = [
     "Settings",
     "Solution",
     "__version__",
+    "check_frame_memory",
     "solve",
     "solve_async",
 ]

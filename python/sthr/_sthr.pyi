@@ -14,6 +14,9 @@ _PathLike = str | os.PathLike[str]
 
 class _ValidationReport(TypedDict):
     skipped_faces: list[tuple[int, int]]
+    degenerate_faces: list[tuple[int, int]]
+    duplicate_faces: list[tuple[int, int, int, int]]
+    warnings: list[str]
 
 class _SettingsDict(TypedDict):
     method: _Method
@@ -60,7 +63,8 @@ class CancelledError(Error):
     """The solve was cancelled."""
 
 class SceneIOError(Error, OSError):
-    """A scene file could not be read or written."""
+    """A file could not be read or written (scene file, lightmap, its folder); ``filename``,
+    ``errno`` and ``strerror`` where known, ``str()`` the whole message with its cause."""
 
 @final
 class Scene:
@@ -78,6 +82,7 @@ class Scene:
         world_from_object: npt.ArrayLike,
         emission_scale: npt.ArrayLike | float | None = None,
         two_sided: bool = False,
+        flip_normals: bool = False,
     ) -> int:
         """Add a mesh object (vertices (V,3), face_sizes (F,), face_indices (sum,),
         reflectance/emission (F,3) or (3,), world_from_object (4,4) or (N,4,4) row-major,
@@ -136,7 +141,8 @@ class Scene:
     def read(path: _PathLike) -> Scene:
         """Read a JSON scene file (raises SceneIOError, InvalidSceneError)."""
     def validate(self) -> _ValidationReport:
-        """Check the scene; returns the skipped zero-area faces, raises InvalidSceneError."""
+        """Check the scene; returns the skipped faces (zero-area, duplicates) and warnings naming
+        the objects, raises InvalidSceneError."""
     def __eq__(self, other: object) -> bool: ...
 
 class Settings:
@@ -286,6 +292,12 @@ def solve(
 
 def solve_async(scene: Scene, settings: Settings | None = None) -> Job:
     """Start a solve on a background thread and return its Job."""
+
+def check_frame_memory(
+    frames: int, bytes_per_frame: int, what: str, memory_budget_mb: float | None = None
+) -> None:
+    """Raise MemoryBudgetError if frames × bytes_per_frame exceeds the budget or this machine's
+    memory (for per-frame arrays built outside the solver)."""
 
 def read_lightmap(path: _PathLike) -> tuple[npt.NDArray[np.float32], dict[str, str]]:
     """(rgb (height, width, 3) float32 with row 0 at v = 0, the ``sthr:`` header attributes)."""

@@ -254,3 +254,49 @@ def test_panic_becomes_sthr_error():
     assert type(info.value) is sthr.Error
     assert info.value.kind == "Panic"
     assert job.done
+
+
+# ------------------------------------------------------------------------------------------------
+# Issue 20
+# ------------------------------------------------------------------------------------------------
+
+
+def test_io_error_message_has_its_cause(tmp_path):
+    """A folder that is a file gave "[Errno None] None: <path>"; the message now says why."""
+    blocker = tmp_path / "bake"
+    blocker.write_text("not a folder")
+    scene = sthr.Scene(frame_count=1)
+    add_box(scene)
+    solution = sthr.solve(scene, sthr.Settings.preview())
+    uvs = np.tile(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), (6, 1))
+    with pytest.raises(sthr.SceneIOError) as info:
+        solution.write_lightmaps(0, uvs, blocker / "sub", resolution=8)
+    text = str(info.value)
+    assert "None" not in text and str(blocker) in text, text
+    assert info.value.errno is not None and info.value.strerror, (info.value.errno, info.value.strerror)
+    assert info.value.strerror in text
+
+
+def test_huge_frame_counts_are_refused_up_front():
+    """2^40 frames aborted the process (exit 134) when the output was allocated."""
+    scene = sthr.Scene(frame_count=2**40)
+    add_box(scene)
+    with pytest.raises(sthr.MemoryBudgetError, match="frames need at least") as info:
+        sthr.solve(scene)
+    assert info.value.kind == "FrameMemory"
+    with pytest.raises(sthr.MemoryBudgetError, match="memory budget of 1000"):
+        sthr.check_frame_memory(10**8, 10_000, "the export", memory_budget_mb=1000.0)
+    sthr.check_frame_memory(250, 10_000, "the export")
+
+
+def test_emission_too_large_is_refused():
+    """An emission of 1e308 solved to +inf everywhere and exited 0."""
+    with pytest.raises(sthr.InvalidSceneError, match="'Box'.*too large"):
+        add_box(sthr.Scene(), emission=np.full((6, 3), 1e308))
+
+
+def test_mirror_changing_during_the_animation_names_object_and_frame():
+    mats = np.repeat(np.eye(4)[None], 3, axis=0)
+    mats[2, 0, 0] = -1.0
+    with pytest.raises(sthr.InvalidSceneError, match="'Box'.*frame 3.*mirrored"):
+        add_box(sthr.Scene(frame_start=1, frame_count=3), world_from_object=mats)

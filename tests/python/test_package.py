@@ -13,7 +13,7 @@ import sthr._sthr as ext
 PUBLIC = [
     "CancelledError", "Error", "InvalidSceneError", "InvalidSettingsError", "Job",
     "MemoryBudgetError", "Scene", "SceneIOError", "Settings", "Solution", "__version__",
-    "solve", "solve_async",
+    "solve", "solve_async", "check_frame_memory",
 ]
 
 

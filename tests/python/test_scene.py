@@ -108,7 +108,27 @@ def test_validate_reports_skipped_faces(box_arrays, identity):
     fi = np.append(fi, [8, 8, 8])  # a degenerate triangle, face 6
     scene = sthr.Scene(frame_count=1)
     scene.add_object("Box", v, fs, fi, np.full((7, 3), 0.5), np.zeros((7, 3)), identity)
-    assert scene.validate() == {"skipped_faces": [(0, 6)]}
+    report = scene.validate()
+    assert report["skipped_faces"] == [(0, 6)]
+    assert report["degenerate_faces"] == [(0, 6)] and report["duplicate_faces"] == []
+    assert any("'Box'" in w and "zero area" in w for w in report["warnings"])
+    assert any("nothing in the scene emits light" in w for w in report["warnings"])
+
+
+def test_validate_reports_duplicate_faces(box_arrays, identity):
+    """Issue 20: a face given twice doubled its reflected light without a word."""
+    v, fs, fi = box_arrays
+    fs2 = np.append(fs, fs[:1])
+    fi2 = np.append(fi, fi[:4])  # face 0 again, face 6
+    scene = sthr.Scene(frame_count=1)
+    scene.add_object("Box", v, fs2, fi2, np.full((7, 3), 0.5), np.ones((7, 3)), identity)
+    report = scene.validate()
+    assert report["duplicate_faces"] == [(0, 6, 0, 0)]
+    assert report["skipped_faces"] == [(0, 6)]
+    assert any("'Box'" in w and "coincide" in w for w in report["warnings"])
+    solution = sthr.solve(scene, sthr.Settings.preview())
+    r = solution.corner_radiance(0)
+    assert np.array_equal(r[:, 24:28], r[:, 0:4])
 
 
 def test_scene_snapshot_is_independent(box_arrays, identity):

@@ -439,7 +439,7 @@ fn bench_scene(
             detail: None,
         }
     };
-    let (scene, label) = load(&arg)?;
+    let (scene, label) = load(&arg, &sthr::Settings::default())?;
     if args.ref_stride > 0 {
         return bench_scene_strided(
             args, &scene, &label, name, configs, series, speedups, points_csv,

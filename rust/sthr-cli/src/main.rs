@@ -130,7 +130,25 @@ struct SolveArgs {
     final_gather: bool,
 }
 
-fn load(arg: &SceneArg) -> Result<(Scene, String)> {
+/// Read the scene file, or build the built-in scene. A built-in scene's per-frame tracks are
+/// allocated as it is built, so `--frames N` is first checked against the memory the solve
+/// would need (estimated from the scene built at two frames, `sthr::budget`).
+fn load(arg: &SceneArg, settings: &Settings) -> Result<(Scene, String)> {
+    if let (Some(n), Some(name), None) = (arg.frames, &arg.scene, &arg.file) {
+        if n > 2 {
+            let (probe, _) = build(&SceneArg {
+                file: None,
+                scene: Some(name.clone()),
+                frames: Some(2),
+                detail: arg.detail,
+            })?;
+            sthr::budget::check_for_frames(&probe, settings, n as u64)?;
+        }
+    }
+    build(arg)
+}
+
+fn build(arg: &SceneArg) -> Result<(Scene, String)> {
     match (&arg.file, &arg.scene) {
         (Some(f), None) => Ok((Scene::read(f)?, f.display().to_string())),
         (None, Some(name)) => {
@@ -177,7 +195,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(arg) => {
-            let (scene, label) = load(&arg)?;
+            let (scene, label) = load(&arg, &Settings::default())?;
             let report = scene.validate()?;
             println!("scene      {label}");
             println!(
@@ -200,22 +218,30 @@ fn main() -> Result<()> {
             }
             println!("lights     {}", scene.lights.len());
             println!(
-                "faces      {} ({} skipped for zero area)",
+                "faces      {} ({} skipped: {} with zero area, {} duplicates)",
                 scene.face_count(),
-                report.skipped_faces.len()
+                report.skipped_faces.len(),
+                report.degenerate_faces.len(),
+                report.duplicate_faces.len()
             );
+            for w in &report.warnings {
+                println!("warning    {w}");
+            }
         }
         Command::Export {
             scene,
             frames,
             file,
         } => {
-            let (s, _) = load(&SceneArg {
-                file: None,
-                scene: Some(scene),
-                frames,
-                detail: None,
-            })?;
+            let (s, _) = load(
+                &SceneArg {
+                    file: None,
+                    scene: Some(scene),
+                    frames,
+                    detail: None,
+                },
+                &Settings::default(),
+            )?;
             std::fs::write(&file, s.to_json())
                 .with_context(|| format!("writing {}", file.display()))?;
             println!("wrote {}", file.display());
@@ -227,7 +253,6 @@ fn main() -> Result<()> {
 }
 
 fn solve(args: &SolveArgs) -> Result<()> {
-    let (scene, label) = load(&args.scene)?;
     let mut settings = match args.quality {
         Quality::Preview => Settings::preview(),
         Quality::Default => Settings::default(),
@@ -255,6 +280,13 @@ fn solve(args: &SolveArgs) -> Result<()> {
         settings.transfer_cutoff = c;
     }
     settings.final_gather = args.final_gather;
+    let (scene, label) = load(&args.scene, &settings)?;
+    // Problems that do not stop the solve (skipped faces, nothing emitting), before it starts.
+    if let Ok(report) = scene.validate() {
+        for w in &report.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
 
     let progress = Arc::new(Progress::new());
     {

@@ -83,8 +83,18 @@ pub(crate) fn types(py: Python<'_>) -> PyResult<&ExceptionTypes> {
             py,
             "SceneIOError",
             vec![base, py.get_type::<PyOSError>()],
-            "A scene file could not be read or written.",
+            "A file could not be read or written (a scene file, a lightmap, its folder). \
+             ``filename`` is the path, ``errno`` and ``strerror`` the operating system's \
+             error where there is one; ``str()`` is the whole message, with its cause.",
         )?;
+        // OSError's own __str__ turns a one-argument exception with a filename into
+        // "[Errno None] None: <path>"; the message already names the path and the cause.
+        let str_fn = py.eval(
+            c"lambda self: str(self.args[0]) if len(self.args) == 1 else OSError.__str__(self)",
+            None,
+            None,
+        )?;
+        scene_io.bind(py).setattr("__str__", str_fn)?;
         Ok(ExceptionTypes {
             error,
             invalid_scene,
@@ -207,14 +217,40 @@ pub(crate) fn to_pyerr(py: Python<'_>, e: &sthr::Error) -> PyErr {
             &[kind("InvalidSettings"), ("setting", obj(py, name.as_str()))],
         ),
         E::MemoryBudget { .. } => raise_with(py, &t.memory_budget, msg, &[kind("MemoryBudget")]),
-        E::Cancelled => raise_with(py, &t.cancelled, msg, &[kind("Cancelled")]),
-        E::Io { path, .. } => raise_with(
+        E::FrameMemory { frames, .. } => raise_with(
             py,
-            &t.scene_io,
+            &t.memory_budget,
             msg,
-            &[kind("Io"), ("filename", obj(py, path.as_str()))],
+            &[kind("FrameMemory"), ("frames", obj(py, *frames))],
         ),
+        E::Cancelled => raise_with(py, &t.cancelled, msg, &[kind("Cancelled")]),
+        E::Io { path, message } => {
+            let (errno, strerror) = os_error(message);
+            raise_with(
+                py,
+                &t.scene_io,
+                msg,
+                &[
+                    kind("Io"),
+                    ("filename", obj(py, path.as_str())),
+                    ("errno", errno.and_then(|e| obj(py, e))),
+                    ("strerror", obj(py, strerror)),
+                ],
+            )
+        }
     }
+}
+
+/// The operating system's error number and description in a message of `std::io::Error`
+/// ("Permission denied (os error 13)" → (Some(13), "Permission denied")).
+fn os_error(message: &str) -> (Option<i32>, &str) {
+    if let Some(at) = message.rfind(" (os error ") {
+        let code = message[at + " (os error ".len()..].trim_end_matches(')');
+        if let Ok(n) = code.parse::<i32>() {
+            return (Some(n), &message[..at]);
+        }
+    }
+    (None, message)
 }
 
 /// `sthr.InvalidSceneError` with a message made in the binding (bad array shape and the like).

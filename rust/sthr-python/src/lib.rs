@@ -26,6 +26,7 @@ fn _sthr(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<solve::PyJob>()?;
     m.add_function(wrap_pyfunction!(solve::solve, m)?)?;
     m.add_function(wrap_pyfunction!(solve::solve_async, m)?)?;
+    m.add_function(wrap_pyfunction!(solve::check_frame_memory, m)?)?;
     m.add_function(wrap_pyfunction!(solve::_panicking_job, m)?)?;
     m.add_function(wrap_pyfunction!(lightmap::read_lightmap, m)?)?;
     let t = errors::types(py)?;

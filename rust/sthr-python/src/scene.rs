@@ -71,6 +71,7 @@ fn probe_object() -> sthr::Object {
             [0.0, 0.0, 0.0, 1.0],
         ]],
         two_sided: false,
+        flip_normals: false,
     }
 }
 
@@ -119,11 +120,17 @@ impl PyScene {
     /// order; ``reflectance`` and ``emission`` (F, 3) per face, or (3,) for all faces (emission
     /// is radiance); ``world_from_object`` (4, 4) or (N, 4, 4) row-major, one per frame or one
     /// for a static object; ``emission_scale`` None, a scalar, or (N,) per frame;
-    /// ``two_sided`` makes faces emit and receive on both sides. Any array-like is accepted.
+    /// ``two_sided`` makes both sides of every face receive and emit, each with the light that
+    /// reaches it (the corner output is the front's radiance plus what the back reflects);
+    /// ``flip_normals`` makes one-sided
+    /// faces receive and emit on their back (a mirroring transform, a negative determinant,
+    /// reverses that again, as Blender keeps a mirrored object's normals outward). Any
+    /// array-like is accepted.
     /// Raises ``InvalidSceneError`` (bad shape, NaN, bad face, reflectance outside [0, 1), bad
     /// transform, wrong number of frames) or ``TypeError`` (not numeric), naming the object.
     #[pyo3(signature = (name, vertices, face_sizes, face_indices, reflectance, emission,
-                        world_from_object, emission_scale = None, two_sided = false))]
+                        world_from_object, emission_scale = None, two_sided = false,
+                        flip_normals = false))]
     fn add_object(
         &self,
         py: Python<'_>,
@@ -136,6 +143,7 @@ impl PyScene {
         world_from_object: &Bound<'_, PyAny>,
         emission_scale: Option<&Bound<'_, PyAny>>,
         two_sided: bool,
+        flip_normals: bool,
     ) -> PyResult<usize> {
         let owner = format!("object '{name}'");
         let positions = rows3(vertices, &owner, "vertices", false)?;
@@ -161,6 +169,7 @@ impl PyScene {
             emission_scale,
             world_from_object,
             two_sided,
+            flip_normals,
         };
         // Check the object on its own now, so that the error points at this call; an object
         // whose faces all have zero area is accepted here and reported by validate()/solve().
@@ -329,18 +338,32 @@ impl PyScene {
         Ok(Self::wrap(scene))
     }
 
-    /// Check everything a solve relies on. Returns ``{"skipped_faces": [(object, face), ...]}``
-    /// listing the zero-area faces that will be skipped; raises ``InvalidSceneError`` naming the
-    /// object, face, light or frame at the first problem (or if no usable face is left).
+    /// Check everything a solve relies on. Returns a dict: ``skipped_faces`` [(object, face),
+    /// ...] every face the solve skips, ``degenerate_faces`` the zero-area ones among them,
+    /// ``duplicate_faces`` [(object, face, twin object, twin face), ...] the faces skipped
+    /// because they coincide with another (they show the twin's radiance), and ``warnings``
+    /// [str, ...] one message per problem that does not stop a solve, naming the objects.
+    /// Raises ``InvalidSceneError`` naming the object, face, light or frame at the first
+    /// problem (or if no usable face is left).
     fn validate<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let scene = self.snapshot();
         let report = py_result(py, validate_detached(py, &scene))?;
-        let skipped = PyList::empty(py);
-        for (o, f) in &report.skipped_faces {
-            skipped.append(PyTuple::new(py, [*o, *f])?)?;
+        let pairs = |v: &[(usize, usize)]| -> PyResult<Bound<'py, PyList>> {
+            let list = PyList::empty(py);
+            for (o, f) in v {
+                list.append(PyTuple::new(py, [*o, *f])?)?;
+            }
+            Ok(list)
+        };
+        let dups = PyList::empty(py);
+        for d in &report.duplicate_faces {
+            dups.append(PyTuple::new(py, [d.face.0, d.face.1, d.twin.0, d.twin.1])?)?;
         }
         let dict = PyDict::new(py);
-        dict.set_item("skipped_faces", skipped)?;
+        dict.set_item("skipped_faces", pairs(&report.skipped_faces)?)?;
+        dict.set_item("degenerate_faces", pairs(&report.degenerate_faces)?)?;
+        dict.set_item("duplicate_faces", dups)?;
+        dict.set_item("warnings", PyList::new(py, &report.warnings)?)?;
         Ok(dict)
     }
 

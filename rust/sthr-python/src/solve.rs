@@ -115,6 +115,26 @@ fn settings_of(settings: Option<&Bound<'_, PySettings>>) -> sthr::Settings {
     settings.map_or_else(sthr::Settings::default, |s| s.borrow().inner.clone())
 }
 
+/// Refuse ``frames`` × ``bytes_per_frame`` bytes of per-frame arrays before they are
+/// allocated: raises ``MemoryBudgetError`` (kind ``"FrameMemory"``) when that exceeds
+/// ``memory_budget_mb`` (when given) or this machine's memory. ``what`` names the arrays in
+/// the message. The solver makes the same check for its own per-frame memory at the start of
+/// every solve; this is for callers that build per-frame arrays of their own (an exporter).
+#[pyfunction]
+#[pyo3(signature = (frames, bytes_per_frame, what, memory_budget_mb = None))]
+pub(crate) fn check_frame_memory(
+    py: Python<'_>,
+    frames: u64,
+    bytes_per_frame: u64,
+    what: &str,
+    memory_budget_mb: Option<f64>,
+) -> PyResult<()> {
+    py_result(
+        py,
+        guard(|| sthr::budget::check_bytes(frames, bytes_per_frame, what, memory_budget_mb)),
+    )
+}
+
 /// Solve the radiosity of ``scene`` over all its frames and return the ``Solution``.
 ///
 /// Blocking; the GIL is released while the solver works on its own threads. Every ~50 ms the
