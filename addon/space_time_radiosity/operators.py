@@ -57,11 +57,13 @@ class _PreparedBake:
     solver_scene: Any
     solver_settings: Any
     lightmap: LightmapSettings | None = None
+    usd_path: str | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
 
 def _prepare(context: bpy.types.Context) -> _PreparedBake:
-    """Export the scene and build the solver's input (raises on any problem)."""
+    """Export the scene, build the solver's input and check every output condition (raises on
+    any problem), so that nothing can fail for a reason known before the solve after it."""
     from .blender import export
     from .properties import bake_settings
 
@@ -71,10 +73,24 @@ def _prepare(context: bpy.types.Context) -> _PreparedBake:
         settings.validate()
     except ValueError as exc:
         raise ExportError(str(exc)) from exc
+    try:
+        sthr_early: ModuleType | None = load_sthr()
+    except ImportError:
+        sthr_early = None  # reported below, after the scene checks
+    if sthr_early is not None:
+        # The export's per-frame arrays, before they are allocated (the solver checks its own).
+        sthr_early.check_frame_memory(
+            settings.frame_count,
+            export.bytes_per_frame(context, settings),
+            "the export's transforms and the baked colours",
+        )
     exported = export.export_scene(context, settings)
     exported.validate()
     sthr = load_sthr()
     solver_scene, indices = build_solver_scene(exported, sthr)
+    # The solver's checks (typed errors) now rather than from the job, and its warnings
+    # (skipped faces, duplicates, nothing emitting), naming the objects.
+    exported.warnings.extend(solver_scene.validate()["warnings"])
     solver_settings = sthr.Settings(**settings.solver_kwargs())
     lightmap = None
     if context.scene.sthr.bake_lightmaps:
@@ -86,8 +102,15 @@ def _prepare(context: bpy.types.Context) -> _PreparedBake:
             lightmap.validate()
         except ValueError as exc:
             raise ExportError(str(exc)) from exc
-        lightmaps.bake_folder(lightmap)  # a relative folder needs a saved .blend: fail early
-    prepared = _PreparedBake(sthr, settings, exported, indices, solver_scene, solver_settings, lightmap)
+        lightmaps.check_outputs(exported, lightmap)
+    usd_path = None
+    if context.scene.sthr.export_usd:
+        from .blender import usd
+
+        usd_path = usd.output_path(context.scene.sthr.usd_filepath)
+    prepared = _PreparedBake(
+        sthr, settings, exported, indices, solver_scene, solver_settings, lightmap, usd_path
+    )
     prepared.timings["export_s"] = time.perf_counter() - t0
     return prepared
 
@@ -126,12 +149,12 @@ def _bake_back(prepared: _PreparedBake, solution: Any, display: bool) -> dict[st
             name: {"files": files, "resolution": written.resolution[name], "texels": written.texels[name]}
             for name, files in written.files.items()
         }
-    if bpy.context.scene.sthr.export_usd:
+    if prepared.usd_path is not None:
         from .blender import usd
 
         t1 = time.perf_counter()
         try:
-            summary["usd"] = usd.export_usd(bpy.context, bpy.context.scene.sthr.usd_filepath)
+            summary["usd"] = usd.export_usd(bpy.context, prepared.usd_path)
         except Exception as exc:  # the bake itself succeeded; report the export separately
             summary["usd_error"] = str(exc)
         summary["usd_s"] = time.perf_counter() - t1
@@ -182,8 +205,11 @@ class STHR_OT_bake(bpy.types.Operator):
             except ImportError:
                 sthr = None  # reported by _prepare after the scene checks
             self._prepared = _prepare(context)
-            for msg in self._prepared.exported.warnings[:_MAX_WARNINGS]:
-                self.report({"WARNING"}, msg)
+            warnings = self._prepared.exported.warnings
+            for msg in warnings[:_MAX_WARNINGS]:
+                self.report({"WARNING"}, f"Space-Time Radiosity: {msg}")
+            if len(warnings) > _MAX_WARNINGS:
+                self.report({"WARNING"}, f"Space-Time Radiosity: {len(warnings) - _MAX_WARNINGS} more warnings")
             self._t_solve = time.perf_counter()
             self._job = self._prepared.sthr.solve_async(self._prepared.solver_scene, self._prepared.solver_settings)
         except _error_types(sthr) as exc:
@@ -215,6 +241,7 @@ class STHR_OT_bake(bpy.types.Operator):
         except Exception as exc:  # bake-back cleans up after itself; report and stop
             self.report({"ERROR"}, f"Space-Time Radiosity: writing the result failed: {exc}")
             return {"CANCELLED"}
+        summary["warnings"] = list(prepared.exported.warnings)
         last_bake.clear()
         last_bake.update(summary)
         last_solution.clear()
@@ -222,9 +249,6 @@ class STHR_OT_bake(bpy.types.Operator):
         self.report({"INFO"}, _summary_text(summary))
         if "usd_error" in summary:
             self.report({"WARNING"}, f"Space-Time Radiosity: USD export failed: {summary['usd_error']}")
-        skipped = summary["solver_stats"].get("skipped_faces", 0)
-        if skipped:
-            self.report({"WARNING"}, f"Space-Time Radiosity: {skipped} degenerate faces were skipped")
         return {"FINISHED"}
 
     # -- synchronous (background) ----------------------------------------------------------
@@ -345,7 +369,9 @@ class STHR_OT_export_usd(bpy.types.Operator):
     bl_label = "Export USD"
     bl_options = {"REGISTER"}
 
-    filepath: bpy.props.StringProperty(name="File", subtype="FILE_PATH", default="")  # type: ignore[valid-type]
+    filepath: bpy.props.StringProperty(  # type: ignore[valid-type]
+        name="File", subtype="FILE_PATH", default="", options={"PATH_SUPPORTS_BLEND_RELATIVE"}
+    )
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
@@ -355,8 +381,10 @@ class STHR_OT_export_usd(bpy.types.Operator):
         from .blender import usd
 
         path = self.filepath or context.scene.sthr.usd_filepath
-        if path.startswith("//") and not bpy.data.filepath:
-            self.report({"ERROR"}, "Space-Time Radiosity: save the .blend first (the USD path is relative to it)")
+        try:
+            path = usd.output_path(path)  # the bake's rule: a relative path needs a saved .blend
+        except ExportError as exc:
+            self.report({"ERROR"}, f"Space-Time Radiosity: {exc}")
             return {"CANCELLED"}
         try:
             result = usd.export_usd(context, path)

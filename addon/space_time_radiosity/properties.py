@@ -9,6 +9,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 
 from .core.lightmap import LightmapSettings
 from .core.settings import BASIS_ORDERS, BakeSettings, order_for, threshold_for
+from .core.sides import SIDE_MODES
 
 __all__ = ["STHR_PG_settings", "classes", "register", "unregister", "bake_settings", "lightmap_settings"]
 
@@ -88,6 +89,16 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
     )
     collection: PointerProperty(  # type: ignore[valid-type]
         name="Collection", description="Collection whose mesh objects are baked", type=bpy.types.Collection
+    )
+    surfaces: EnumProperty(  # type: ignore[valid-type]
+        name="Surfaces",
+        description=(
+            "Which side of each surface receives light. A Cycles render shades the side the "
+            "camera sees; the bake keeps one colour per face corner, so each mesh is given the "
+            "side the light reaches"
+        ),
+        items=list(SIDE_MODES),
+        default="AUTO",
     )
     threads: IntProperty(  # type: ignore[valid-type]
         name="Threads", description="Solver threads (0 = all cores)", default=0, min=0, max=1024
@@ -180,6 +191,7 @@ def bake_settings(scene: bpy.types.Scene) -> BakeSettings:
         threads=p.threads,
         final_gather=p.final_gather,
         collection=collection,
+        surfaces=p.surfaces,
     )
 
 

@@ -43,6 +43,7 @@ class STHR_PT_bake(bpy.types.Panel):
         col.prop(props, "object_source")
         if props.object_source == "COLLECTION":
             col.prop(props, "collection")
+        col.prop(props, "surfaces")
         col.prop(props, "threads")
 
         col = layout.column(heading="Output")

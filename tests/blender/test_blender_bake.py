@@ -79,7 +79,9 @@ def direct_solution(sthr, data: dict[str, object]):
         np.full((len(rs), 3), f32(0.6), np.float64),
         emission,
         np.tile(np.eye(4), (FRAMES, 1, 1)),
-        two_sided=True,  # an emissive mesh emits from both sides in Cycles; the exporter matches it
+        # Closed and lit from inside: one-sided on its (inward) normals' side (core.sides; a
+        # closed mesh is never two-sided under Surfaces = Automatic, its inside would be a furnace).
+        two_sided=False,
     )
     settings = sthr.Settings(**bake_settings(bpy.context.scene).solver_kwargs())
     return sthr.solve(scene, settings), {"Box": i_box, "Room": i_room}

@@ -63,3 +63,91 @@ def test_layout_keeps_quads_and_triangulates_ngons():
 def test_face_areas():
     v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], float)
     np.testing.assert_allclose(face_areas(v, np.array([4, 3]), np.array([0, 1, 2, 3, 0, 1, 2])), [2.0, 1.0])
+
+
+# ------------------------------------------------------------------------------------------------
+# Issue 20: surface sides and output paths (bpy-free)
+# ------------------------------------------------------------------------------------------------
+
+
+def _cube(inward: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    v = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    faces = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [1, 3, 7, 5], [3, 2, 6, 7], [2, 0, 4, 6]]
+    if inward:
+        faces = [f[::-1] for f in faces]
+    return v, np.full(6, 4, np.uint32), np.array(faces, np.uint32).ravel()
+
+
+def test_closure_and_inside_test():
+    from space_time_radiosity.core.sides import closure, points_inside
+
+    v, s, i = _cube(inward=False)
+    c = closure(v, s, i)
+    assert c.closed and c.consistent and c.outward
+    assert not closure(*_cube(inward=True)).outward
+    # An open box (no top) is not closed; one face reversed is not consistent.
+    assert not closure(v, s[:5], i[:20]).closed
+    bad = i.copy()
+    bad[:4] = bad[:4][::-1]
+    assert closure(v, s, bad).closed and not closure(v, s, bad).consistent
+    inside = points_inside(v, s, i, np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5], [0.3, 0.9, 0.1]]))
+    assert inside.tolist() == [True, False, True]
+
+
+def test_choose_sides_lights_the_side_the_lamps_are_on():
+    from space_time_radiosity.core.scene import ExportedMesh
+    from space_time_radiosity.core.sides import choose_sides
+
+    def mesh(name, inward, world=np.eye(4), emission=0.0):
+        v, s, i = _cube(inward)
+        return ExportedMesh(
+            name, v, s, i, np.full((6, 3), 0.5), np.full((6, 3), emission), world[None].copy()
+        )
+
+    big = np.diag([4.0, 4.0, 4.0, 1.0])
+    big[:3, 3] = -1.5
+    room_out, room_in, box = mesh("RoomOut", False, big), mesh("RoomIn", True, big), mesh("Box", False)
+    plane = ExportedMesh("Plane", *_cube(False)[:1], np.array([4], np.uint32), np.array([0, 1, 3, 2], np.uint32),
+                         np.full((1, 3), 0.5), np.zeros((1, 3)), np.eye(4)[None])
+    lamp_inside_rooms_outside_box = np.array([[2.0, 2.0, 2.0]])
+    notes = choose_sides([room_out, room_in, box, plane], lamp_inside_rooms_outside_box, "AUTO")
+    assert (room_out.flip_normals, room_out.two_sided) == (True, False)  # the default cube room
+    assert (room_in.flip_normals, room_in.two_sided) == (False, False)
+    assert (box.flip_normals, box.two_sided) == (False, False)
+    assert plane.two_sided and not plane.flip_normals  # open: both sides
+    assert len(notes) == 1 and "'RoomOut'" in notes[0]
+    # Lamps inside and a sun outside: both sides are lit.
+    choose_sides([room_out], lamp_inside_rooms_outside_box, "AUTO", suns=True)
+    assert room_out.two_sided and not room_out.flip_normals
+    choose_sides([room_out, plane], lamp_inside_rooms_outside_box, "ONE_SIDED")
+    assert not (room_out.two_sided or room_out.flip_normals or plane.two_sided)
+    choose_sides([room_out, box], lamp_inside_rooms_outside_box, "TWO_SIDED")
+    assert room_out.two_sided and box.two_sided
+    glow = mesh("Glow", True, emission=1.0)
+    choose_sides([glow], np.zeros((0, 3)), "ONE_SIDED")
+    assert glow.two_sided  # Cycles emits mesh light from both sides
+
+
+def test_output_paths_follow_one_rule(tmp_path):
+    from space_time_radiosity.core.paths import check_writable_folder, resolve_output_path
+    from space_time_radiosity.core.scene import ExportError
+
+    blend = str(tmp_path / "shot" / "a.blend")
+    assert resolve_output_path("//bake", blend, "bake folder") == str(tmp_path / "shot" / "bake")
+    assert resolve_output_path("bake", blend, "bake folder") == str(tmp_path / "shot" / "bake")
+    assert resolve_output_path(str(tmp_path / "abs"), "", "bake folder") == str(tmp_path / "abs")
+    for rel in ("//bake", "bake", "sub/scene.usdc"):
+        with pytest.raises(ExportError, match="save the .blend first"):
+            resolve_output_path(rel, "", "bake folder")
+    target = tmp_path / "new" / "deeper"
+    check_writable_folder(str(target), "bake folder")
+    assert not (tmp_path / "new").exists()  # created to try, removed again
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ExportError, match="is a file, not a folder"):
+        check_writable_folder(str(tmp_path / "file" / "sub"), "bake folder")
+
+
+def test_collection_choice_without_a_collection_is_an_error():
+    with pytest.raises(ValueError, match="no collection is chosen"):
+        BakeSettings(frame_start=1, frame_end=2, fps=24.0, collection="").validate()
+    BakeSettings(frame_start=1, frame_end=2, fps=24.0, collection=None).validate()

@@ -20,6 +20,7 @@ import numpy as np
 from ..core import units
 from ..core.mesh import build_face_layout
 from ..core.scene import ExportedLight, ExportedMesh, ExportedScene, ExportError
+from ..core import sides
 from ..core.settings import BakeSettings
 from . import bake_back
 
@@ -50,7 +51,9 @@ def participating_objects(
     Meshes are every visible, renderable mesh object of the view layer, or only those of the
     named collection (and its children).  Lights are every visible light of the view layer.
     """
-    if collection_name:
+    if collection_name is not None:
+        if not collection_name:
+            raise ExportError("Objects is set to Collection, but no collection is chosen")
         coll = bpy.data.collections.get(collection_name)
         if coll is None:
             raise ExportError(f"collection '{collection_name}' does not exist")
@@ -141,14 +144,17 @@ def _read(collection: bpy.types.bpy_prop_collection, attr: str, count: int, dtyp
     return buf if width == 1 else buf.reshape(count, width)
 
 
-def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings: list[str]) -> ExportedMesh:
-    """Object-space geometry and per-face materials of one evaluated mesh object."""
+def _export_mesh(
+    ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings: list[str]
+) -> ExportedMesh | None:
+    """Object-space geometry and per-face materials of one evaluated mesh object (``None``
+    for a mesh without faces)."""
     ob_eval = ob.evaluated_get(depsgraph)
     me = ob_eval.to_mesh()
     try:
         nv, nl, np_ = len(me.vertices), len(me.loops), len(me.polygons)
         if np_ == 0:
-            raise ExportError(f"object '{ob.name}' has no faces")
+            return None
         co = _read(me.vertices, "co", nv, np.float32, 3).astype(np.float64)
         loop_vertices = _read(me.loops, "vertex_index", nl, np.int32)
         loop_start = _read(me.polygons, "loop_start", np_, np.int32)
@@ -173,8 +179,11 @@ def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings:
 
     layout = build_face_layout(loop_vertices, loop_start, loop_total, tri_loops, tri_polys)
 
-    # Per-slot radiometry (slots resolved on the original object: object- or data-linked).
-    slots = [s.material for s in ob.material_slots]
+    # Per-slot radiometry (slots resolved on the original object: object- or data-linked),
+    # from the user's materials, not the overrides of the Lightmaps mode.
+    from . import lightmaps
+
+    slots = lightmaps.original_materials(ob)
     table_rho = np.empty((max(len(slots), 1), 3))
     table_emit = np.empty((max(len(slots), 1), 3))
     if not slots:
@@ -192,10 +201,7 @@ def _export_mesh(ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings:
         emission=emission,
         world_from_object=np.zeros((0, 4, 4)),
         layout=layout,
-        # Cycles emits from both sides of an emissive mesh face (measured: a plane above a
-        # downward-facing emissive quad receives what a plane below it does), so emissive
-        # meshes are solved two-sided to match what Blender renders.
-        two_sided=bool((emission > 0.0).any()),
+        # Which sides receive and emit is decided for the whole scene (core.sides).
     )
 
 
@@ -232,6 +238,20 @@ def _area_light_geometry(light: bpy.types.AreaLight) -> tuple[np.ndarray, np.nda
 # ------------------------------------------------------------------------------------------------
 
 
+def bytes_per_frame(context: bpy.types.Context, settings: BakeSettings) -> int:
+    """Bytes the export and the bake-back hold per baked frame, at least: a transform per scene
+    object (row-major float64, and the copies per mesh), the light tracks, and per mesh corner
+    the solution's copy, the loop values and the holder mesh (RGB float32, one float64 pass)."""
+    scene = context.scene
+    objects = len(scene.objects)
+    corners = 0
+    for ob in participating_objects(scene, context.view_layer, settings.collection)[0]:
+        me = ob.data
+        corners += len(me.loops) if me is not None else 0
+    lights = sum(1 for ob in scene.objects if ob.type == "LIGHT")
+    return objects * 2 * 128 + lights * 10 * 8 + corners * (12 + 24 + 12 + 12)
+
+
 def export_scene(context: bpy.types.Context, settings: BakeSettings) -> ExportedScene:
     """Export the participating objects of ``context.scene`` over the settings' frame range.
 
@@ -248,13 +268,23 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
     out = ExportedScene(frame_start=settings.frame_start, frame_count=settings.frame_count, fps=settings.fps)
 
     depsgraph = context.evaluated_depsgraph_get()
+    faceless: list[str] = []
     for ob in meshes_ob:
         try:
-            out.meshes.append(_export_mesh(ob, depsgraph, out.warnings))
+            mesh = _export_mesh(ob, depsgraph, out.warnings)
         except ExportError:
             raise
         except Exception as exc:  # an unexpected mesh: report it with the object's name
             raise ExportError(f"object '{ob.name}': {exc}") from exc
+        if mesh is None:
+            faceless.append(ob.name)
+        else:
+            out.meshes.append(mesh)
+    if faceless:
+        names = ", ".join(f"'{n}'" for n in faceless)
+        if not out.meshes:
+            raise ExportError(f"no mesh object with faces takes part in the bake (without faces: {names})")
+        out.warnings.append(f"skipped {len(faceless)} mesh object(s) without faces: {names}")
 
     # Sample transforms and light parameters per frame.
     all_obs = list(scene.objects)
@@ -283,11 +313,11 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
         light = lob.data
         m = world[:, slot_of[lob.name]]
         position = m[:, :3, 3].copy()
-        axis = -m[:, :3, 2]
-        norm = np.linalg.norm(axis, axis=1, keepdims=True)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            direction = axis / norm
         power, tint = light_power[:, j], light_tint[:, j]
+        if light.type in {"SPOT", "SUN"}:
+            direction = _light_direction(lob.name, m, settings.frame_start)
+        else:
+            direction = np.zeros((n, 3))  # a point light has no direction
         if light.type in {"POINT", "SPOT"}:
             if light.shadow_soft_size > 0.0 and getattr(light, "use_soft_falloff", False):
                 out.warnings.append(f"light '{lob.name}': soft falloff is ignored (treated as a point)")
@@ -313,7 +343,77 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
             out.meshes.append(_area_light_emitter(lob, m, power, tint))
         else:
             out.warnings.append(f"light '{lob.name}' of type {light.type} is not supported and was skipped")
+
+    _check_light_sources(scene, out)
+    light_points = [lt.position[0] for lt in out.lights if lt.kind != "SUN"]
+    light_points += [_centre(m) for m in out.meshes if m.is_light]
+    suns = any(lt.kind == "SUN" for lt in out.lights)
+    out.warnings.extend(
+        sides.choose_sides(out.meshes, np.array(light_points).reshape(-1, 3), settings.surfaces, suns)
+    )
     return out
+
+
+def _centre(m: ExportedMesh) -> np.ndarray:
+    w = m.world_from_object[0]
+    return w[:3, :3] @ np.asarray(m.vertices, dtype=np.float64).mean(axis=0) + w[:3, 3]
+
+
+def _light_direction(name: str, world: np.ndarray, frame_start: int) -> np.ndarray:
+    """(N, 3) unit direction a spot or sun light points along: its local −Z axis.  Scaled to
+    zero along Z, the axis is taken from X × Y (the orientation is still defined); scaled to
+    zero along two axes it is not, and that frame is refused."""
+    axis = -world[:, :3, 2]
+    norm = np.linalg.norm(axis, axis=1)
+    flat = ~(norm > 0.0)
+    if flat.any():
+        alt = -np.cross(world[:, :3, 0], world[:, :3, 1])
+        axis = np.where(flat[:, None], alt, axis)
+        norm = np.linalg.norm(axis, axis=1)
+    bad = ~(norm > 0.0) | ~np.isfinite(norm)
+    if bad.any():
+        frame = frame_start + int(np.flatnonzero(bad)[0])
+        raise ExportError(f"light '{name}' is scaled to zero at frame {frame}: the direction it points to is undefined")
+    return axis / norm[:, None]
+
+
+def _world_light(scene: bpy.types.Scene) -> str | None:
+    """A description of the world's light when it emits, else ``None``."""
+    world = scene.world
+    if world is None:
+        return None
+    nt = world.node_tree
+    out = (nt.get_output_node("CYCLES") or nt.get_output_node("ALL")) if nt is not None else None
+    if out is None or not out.inputs["Surface"].is_linked:
+        colour = np.array(world.color[:3])
+        return f"world '{world.name}'" if (colour > 0.0).any() else None
+    node = out.inputs["Surface"].links[0].from_node
+    if node.bl_idname == "ShaderNodeBackground":
+        colour_in, strength = node.inputs["Color"], node.inputs["Strength"]
+        if not strength.is_linked and float(strength.default_value) <= 0.0:
+            return None
+        if not colour_in.is_linked and not (np.array(colour_in.default_value[:3]) > 0.0).any():
+            return None
+    return f"world '{world.name}'"
+
+
+def _check_light_sources(scene: bpy.types.Scene, out: ExportedScene) -> None:
+    """Warn that world light is not baked (the solver itself warns when nothing emits)."""
+    world = _world_light(scene)
+    if not world:
+        return
+    lamps = any((np.asarray(lt.intensity) > 0.0).any() and (np.asarray(lt.color) > 0.0).any() for lt in out.lights)
+    emitters = any(
+        (np.asarray(m.emission) > 0.0).any() and (m.emission_scale is None or (np.asarray(m.emission_scale) > 0.0).any())
+        for m in out.meshes
+    )
+    if lamps or emitters:
+        out.warnings.append(f"the {world} is not baked: only lamps and emissive materials light the bake")
+    else:
+        out.warnings.append(
+            f"the scene is lit only by the {world}, and world lighting is not baked: the bake will be black"
+        )
+
 
 
 def _area_light_emitter(lob: bpy.types.Object, world: np.ndarray, power: np.ndarray, tint: np.ndarray) -> ExportedMesh:

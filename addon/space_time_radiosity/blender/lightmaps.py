@@ -31,6 +31,7 @@ import bpy
 import numpy as np
 
 from ..core.lightmap import LightmapSettings, corner_uvs, file_for_frame, safe_name
+from ..core.paths import check_writable_folder, resolve_output_path
 from ..core.scene import ExportedScene, ExportError
 
 __all__ = [
@@ -169,10 +170,45 @@ def _loop_uvs(ob: bpy.types.Object, name: str) -> np.ndarray:
 
 
 def bake_folder(settings: LightmapSettings) -> str:
-    """Absolute bake folder; a ``//`` path needs a saved .blend."""
-    if settings.folder.startswith("//") and not bpy.data.filepath:
-        raise ExportError("save the .blend first: the lightmap folder is relative to it")
-    return os.path.normpath(bpy.path.abspath(settings.folder))
+    """Absolute bake folder; a relative one (``//`` or plain) needs a saved .blend
+    (``core.paths``)."""
+    return resolve_output_path(settings.folder, bpy.data.filepath, "lightmap bake folder")
+
+
+def _check_names(exported: ExportedScene) -> None:
+    """Two objects whose names sanitise to the same file stem would overwrite each other."""
+    stems: dict[str, str] = {}
+    for m in exported.meshes:
+        if m.is_light:
+            continue
+        stem = safe_name(m.name)
+        if stem in stems:
+            raise ExportError(
+                f"objects '{stems[stem]}' and '{m.name}' would write the same lightmap files ('{stem}.####.exr'); rename one"
+            )
+        stems[stem] = m.name
+
+
+def check_outputs(exported: ExportedScene, settings: LightmapSettings) -> str:
+    """Everything about the lightmap output that can fail, checked before the solve: the
+    folder (a saved .blend for a relative one; it can be created and written), the file names
+    (frame numbers ≥ 0, no two objects on the same files) and room for a new UV map.  Returns
+    the absolute folder."""
+    settings.validate()
+    folder = bake_folder(settings)
+    if exported.frame_start < 0:
+        raise ExportError(
+            f"lightmap sequences need frame numbers ≥ 0 (the bake starts at frame {exported.frame_start})"
+        )
+    _check_names(exported)
+    for m in exported.meshes:
+        ob = bpy.data.objects.get(m.name) if not m.is_light else None
+        if ob is not None and settings.uv_map not in ob.data.uv_layers and len(ob.data.uv_layers) >= 8:
+            raise ExportError(
+                f"object '{ob.name}' already has 8 UV maps; cannot add the lightmap UV map '{settings.uv_map}'"
+            )
+    check_writable_folder(folder, "lightmap bake folder")
+    return folder
 
 
 # ------------------------------------------------------------------------------------------------
@@ -193,16 +229,7 @@ def write_all(
     """
     settings.validate()
     folder = bake_folder(settings)
-    stems: dict[str, str] = {}
-    for m in exported.meshes:
-        if m.is_light:
-            continue
-        stem = safe_name(m.name)
-        if stem in stems:
-            raise ExportError(
-                f"objects '{stems[stem]}' and '{m.name}' would write the same lightmap files ('{stem}.####.exr'); rename one"
-            )
-        stems[stem] = m.name
+    _check_names(exported)
     if exported.frame_start < 0:
         raise ExportError("lightmap sequences need frame numbers ≥ 0")
     out = WrittenLightmaps(exported.frame_start, exported.frame_count, folder, settings.uv_map)
@@ -387,6 +414,27 @@ def install(written: WrittenLightmaps, mode: str) -> None:
 # ------------------------------------------------------------------------------------------------
 # Modes and clearing
 # ------------------------------------------------------------------------------------------------
+
+
+def original_materials(ob: bpy.types.Object) -> list[bpy.types.Material | None]:
+    """The materials of ``ob``'s slots as the user set them: while the Lightmaps mode is
+    Display or Final Gather the slots hold the bake's own override materials (object-linked),
+    and the record keeps what each slot was."""
+    slots = list(ob.material_slots)
+    rec = ob.get(RECORD)
+    if rec is None or rec.get("override", "ORIGINAL") == "ORIGINAL":
+        return [s.material for s in slots]
+    saved = rec.to_dict().get("slots", [])
+    data_materials = list(ob.data.materials) if ob.data is not None else []
+    out: list[bpy.types.Material | None] = []
+    for i, slot in enumerate(slots):
+        prev = saved[i] if i < len(saved) else {"link": slot.link, "object_material": ""}
+        if prev.get("link") == "OBJECT":
+            name = prev.get("object_material", "")
+            out.append(bpy.data.materials.get(name) if name else None)
+        else:
+            out.append(data_materials[i] if i < len(data_materials) else None)
+    return out
 
 
 def lightmapped_objects() -> list[bpy.types.Object]:

@@ -19,7 +19,17 @@ import bpy
 
 from . import lightmaps
 
-__all__ = ["export_usd"]
+__all__ = ["export_usd", "output_path"]
+
+
+def output_path(filepath: str) -> str:
+    """Absolute path of the USD file: the one rule of ``core.paths`` (a relative path needs a
+    saved .blend), and its folder must be writable.  Raises ``ExportError``."""
+    from ..core.paths import check_writable_folder, resolve_output_path
+
+    path = resolve_output_path(filepath, bpy.data.filepath, "USD file")
+    check_writable_folder(os.path.dirname(path), "USD folder")
+    return path
 
 
 def export_usd(context: bpy.types.Context, filepath: str, **exporter_options: Any) -> dict[str, Any]:
@@ -37,7 +47,7 @@ def export_usd(context: bpy.types.Context, filepath: str, **exporter_options: An
     from . import bake_back
 
     scene = context.scene
-    path = os.path.abspath(bpy.path.abspath(filepath))
+    path = output_path(filepath)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     options: dict[str, Any] = {
         "export_animation": True,

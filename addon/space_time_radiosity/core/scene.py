@@ -39,6 +39,8 @@ class ExportedMesh:
         emission: (F, 3) emitted radiance per solver face.
         world_from_object: (N, 4, 4) row-major transform per frame.
         emission_scale: (N,) per-frame factor on ``emission``, or ``None``.
+        two_sided: faces receive and emit on both sides (``core.sides``).
+        flip_normals: one-sided faces receive on the back of their normals (``core.sides``).
         is_light: True for an area light's emitter (no bake-back).
     """
 
@@ -52,6 +54,7 @@ class ExportedMesh:
     layout: FaceLayout | None = None
     emission_scale: np.ndarray | None = None
     two_sided: bool = False
+    flip_normals: bool = False
     is_light: bool = False
 
 
@@ -112,9 +115,17 @@ class ExportedScene:
             if not (np.isfinite(m.emission).all() and (m.emission >= 0.0).all()):
                 raise ExportError(f"{kind} '{m.name}' has negative or non-finite emission")
         for light in self.lights:
-            for arr in (light.position, light.direction, light.color, light.intensity):
-                if not np.isfinite(arr).all():
-                    raise ExportError(f"light '{light.name}' has non-finite values (transform or power)")
+            # A point light has no direction and a sun no position: those are not checked.
+            arrays = {"color": light.color, "power": light.intensity}
+            if light.kind != "SUN":
+                arrays["position"] = light.position
+            if light.kind != "POINT":
+                arrays["direction"] = light.direction
+            for what, arr in arrays.items():
+                bad = ~np.isfinite(np.asarray(arr, dtype=np.float64).reshape(n, -1)).all(axis=1)
+                if bad.any():
+                    frame = self.frame_start + int(np.flatnonzero(bad)[0])
+                    raise ExportError(f"light '{light.name}' has a non-finite {what} at frame {frame}")
 
 
 def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, dict[str, int]]:
@@ -138,6 +149,7 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
             if m.emission_scale is None
             else np.ascontiguousarray(m.emission_scale, dtype=np.float64),
             two_sided=m.two_sided,
+            flip_normals=m.flip_normals,
         )
         if not m.is_light:
             indices[m.name] = int(index)

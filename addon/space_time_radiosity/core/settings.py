@@ -55,7 +55,9 @@ class BakeSettings:
         final_gather: read each vertex colour by final gather at the corner (sharp shadow and
             spot-cone edges inside large faces; slower, keeps the links while baking back).
         collection: name of the collection whose meshes take part, or ``None`` for every
-            visible mesh object of the scene.
+            visible mesh object of the scene ("" = the Collection choice with none chosen, an
+            error).
+        surfaces: which sides of the surfaces receive light (``core.sides.SIDE_MODES``).
     """
 
     frame_start: int
@@ -67,6 +69,7 @@ class BakeSettings:
     threads: int = 0
     final_gather: bool = False
     collection: str | None = None
+    surfaces: str = "AUTO"
 
     @property
     def frame_count(self) -> int:
@@ -87,6 +90,12 @@ class BakeSettings:
             raise ValueError(f"smoothing angle {self.smoothing_angle} rad must be in [0, π]")
         if self.threads < 0:
             raise ValueError(f"thread count {self.threads} must be ≥ 0")
+        if self.collection is not None and not self.collection.strip():
+            raise ValueError("Objects is set to Collection, but no collection is chosen")
+        from .sides import SIDE_MODES
+
+        if self.surfaces not in {m[0] for m in SIDE_MODES}:
+            raise ValueError(f"unknown surface mode {self.surfaces!r}")
 
     def solver_kwargs(self) -> dict[str, object]:
         """Keyword arguments for ``sthr.Settings``."""

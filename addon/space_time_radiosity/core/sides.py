@@ -1,0 +1,207 @@
+"""Which side of each surface receives light (no bpy).
+
+A Cycles render shades each side of an opaque surface with the light that reaches that side,
+and shows the side the camera looks at.  The solver's ``two_sided`` faces do the same: each face
+is two one-sided faces back to back, each lit by what reaches its side (nothing leaks through),
+and the baked value of a corner is the front's radiance plus what the back reflects — a surface
+lit on one side shows that side, one lit on both the sum (one value per corner cannot hold two).
+
+* ``TWO_SIDED``: every surface receives on both sides.
+* ``ONE_SIDED``: only the side the normals point to (what a Cycles *vertex bake* computes);
+  an emissive mesh still emits from both sides, as in Cycles.
+* ``AUTO`` (the default) gives the same result as ``TWO_SIDED`` at less cost: an **open** mesh
+  (a plane, a wall, a room without a ceiling) is two-sided; a **closed** mesh (every edge shared
+  by two faces, consistently oriented) has an inside that only light from inside reaches, so it
+  is one-sided on the side its light sources are: its normals' side, or the other one
+  (``flip_normals``) when every source is there — a room modelled as a scaled default cube,
+  normals out, with its lamps inside — and two-sided when sources are on both sides.  A closed
+  mesh with no other source (lit by its own emission) keeps its normals.
+
+Light sources for the side test are point and spot lights, area lights (their centres) and the
+emissive faces of other objects (their centres), at the first frame; suns are outside.  Cycles
+emits mesh light from both sides of a face whatever the material's emission sampling (measured
+headless: a Cycles bake above and below a downward-facing emitter), which the two-sided meshes
+follow; Blender's area lights are one-sided.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["SIDE_MODES", "Closure", "closure", "points_inside", "choose_sides"]
+
+#: The surface-side modes: (identifier, label, description).
+SIDE_MODES: tuple[tuple[str, str, str], ...] = (
+    (
+        "AUTO",
+        "Automatic",
+        "Both sides of every surface receive the light that reaches them, as in a Cycles render "
+        "(closed meshes only on the side their lights are, which gives the same at less cost)",
+    ),
+    (
+        "TWO_SIDED",
+        "Two-Sided",
+        "Both sides of every surface receive the light that reaches them, closed meshes too",
+    ),
+    (
+        "ONE_SIDED",
+        "One-Sided",
+        "Only the side the normals point to receives light, as in a Cycles vertex bake",
+    ),
+)
+
+
+class Closure:
+    """How a mesh's faces close up: ``closed`` (every edge shared by exactly two faces),
+    ``consistent`` (each shared edge is used once in each direction), and ``outward`` (the
+    signed volume is positive: normals point out) when both hold."""
+
+    def __init__(self, closed: bool, consistent: bool, outward: bool) -> None:
+        self.closed = closed
+        self.consistent = consistent
+        self.outward = outward
+
+    @property
+    def oriented_closed(self) -> bool:
+        """A closed, consistently oriented surface: it has an inside and an outside."""
+        return self.closed and self.consistent
+
+
+def _triangles(face_sizes: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
+    """(T, 3) vertex indices of the fan triangles of every face (one per triangle, two per quad)."""
+    sizes = np.asarray(face_sizes, dtype=np.int64)
+    idx = np.asarray(face_indices, dtype=np.int64)
+    starts = np.cumsum(sizes) - sizes
+    first = np.stack([idx[starts], idx[starts + 1], idx[starts + 2]], axis=1)
+    q = starts[sizes == 4]
+    second = np.stack([idx[q], idx[q + 2], idx[q + 3]], axis=1)
+    return np.concatenate([first, second]).reshape(-1, 3)
+
+
+def closure(vertices: np.ndarray, face_sizes: np.ndarray, face_indices: np.ndarray) -> Closure:
+    """Whether the mesh is closed and consistently oriented, and if so whether outward."""
+    sizes = np.asarray(face_sizes, dtype=np.int64)
+    idx = np.asarray(face_indices, dtype=np.int64)
+    if len(sizes) == 0:
+        return Closure(False, False, False)
+    starts = np.cumsum(sizes) - sizes
+    offsets = np.arange(len(idx)) - np.repeat(starts, sizes)
+    nxt = np.repeat(starts, sizes) + (offsets + 1) % np.repeat(sizes, sizes)
+    a, b = idx, idx[nxt]
+    und = np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1)
+    _, inverse, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    closed = bool((counts == 2).all())
+    if not closed:
+        return Closure(False, False, False)
+    directed = np.unique(np.stack([a, b], axis=1), axis=0)
+    consistent = len(directed) == len(a)  # no directed edge used twice
+    if not consistent:
+        return Closure(True, False, False)
+    v = np.asarray(vertices, dtype=np.float64)
+    t = _triangles(sizes, idx)
+    p0, p1, p2 = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    volume = float(np.einsum("ij,ij->i", p0, np.cross(p1, p2)).sum()) / 6.0
+    return Closure(True, True, volume > 0.0)
+
+
+def points_inside(
+    world_vertices: np.ndarray, face_sizes: np.ndarray, face_indices: np.ndarray, points: np.ndarray
+) -> np.ndarray:
+    """For each point, whether it lies inside the closed mesh (ray parity along a fixed,
+    generic direction; points on the surface count as either)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return np.zeros(0, dtype=bool)
+    v = np.asarray(world_vertices, dtype=np.float64)
+    t = _triangles(face_sizes, face_indices)
+    a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
+    d = np.array([0.5773502691896258, 0.6123724356957945, 0.5400617248673217])  # generic
+    e1, e2 = b - a, c - a
+    pvec = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    ok = np.abs(det) > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    inside = np.zeros(len(pts), dtype=bool)
+    for i, o in enumerate(pts):
+        s = o - a
+        u = np.einsum("ij,ij->i", s, pvec) * inv
+        q = np.cross(s, e1)
+        w = (q @ d) * inv
+        dist = np.einsum("ij,ij->i", e2, q) * inv
+        hit = ok & (u >= 0.0) & (w >= 0.0) & (u + w <= 1.0) & (dist > 0.0)
+        inside[i] = bool(hit.sum() % 2)
+    return inside
+
+
+def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bool = False) -> list[str]:
+    """Set ``two_sided`` and ``flip_normals`` on each exported mesh (``ExportedMesh``) for
+    ``mode``; ``light_points`` (K, 3) are the world positions of the point, spot and area lights
+    at the first frame, ``suns`` whether a sun lights the scene.  Returns notes (one per object
+    whose normals were flipped)."""
+    if mode not in {m[0] for m in SIDE_MODES}:
+        raise ValueError(f"unknown surface mode {mode!r}")
+    notes: list[str] = []
+    lights = np.asarray(light_points, dtype=np.float64).reshape(-1, 3)
+    emitters = {m.name: _emitter_points(m) for m in meshes}
+    for m in meshes:
+        emissive = bool((np.asarray(m.emission) > 0.0).any())
+        if getattr(m, "is_light", False):
+            m.two_sided, m.flip_normals = False, False  # Blender's area lights are one-sided
+            continue
+        if mode == "ONE_SIDED":
+            # Reception on the normals' side only; an emissive mesh still emits from both
+            # sides, as Cycles does.
+            m.two_sided, m.flip_normals = emissive, False
+            continue
+        if mode == "TWO_SIDED":
+            m.two_sided, m.flip_normals = True, False
+            continue
+        shape = closure(m.vertices, m.face_sizes, m.face_indices)
+        if not shape.oriented_closed:
+            m.two_sided, m.flip_normals = True, False
+            continue
+        m.two_sided = False
+        m.flip_normals = False
+        sources = [lights] + [p for name, p in emitters.items() if name != m.name]
+        points = np.concatenate(sources) if sources else np.zeros((0, 3))
+        if len(points) == 0 and not suns:
+            continue
+        world = _world_vertices(m)
+        inside = points_inside(world, m.face_sizes, m.face_indices, points)
+        # Suns shine from outside.
+        any_in, any_out = bool(inside.any()), bool((~inside).any()) or suns
+        front_is_inside = not shape.outward
+        if any_in and any_out:
+            m.two_sided = True
+        elif (any_in and not front_is_inside) or (any_out and front_is_inside):
+            m.flip_normals = True  # every source is behind the normals
+            where = "inside" if any_in else "outside"
+            notes.append(
+                f"object '{m.name}' is closed with its normals pointing {'in' if front_is_inside else 'out'}"
+                f" and every light {where} it: it receives light on its {where}"
+            )
+    return notes
+
+
+def _world_vertices(m) -> np.ndarray:
+    v = np.asarray(m.vertices, dtype=np.float64)
+    w = np.asarray(m.world_from_object, dtype=np.float64)
+    mat = w[0] if w.ndim == 3 else w
+    return v @ mat[:3, :3].T + mat[:3, 3]
+
+
+def _emitter_points(m, limit: int = 64) -> np.ndarray:
+    """World centres of an object's emissive faces at the first frame (at most ``limit``)."""
+    emission = np.asarray(m.emission)
+    faces = np.flatnonzero((emission > 0.0).any(axis=1)) if emission.ndim == 2 else np.zeros(0, int)
+    if len(faces) == 0:
+        return np.zeros((0, 3))
+    if len(faces) > limit:
+        faces = faces[np.linspace(0, len(faces) - 1, limit).astype(int)]
+    sizes = np.asarray(m.face_sizes, dtype=np.int64)
+    idx = np.asarray(m.face_indices, dtype=np.int64)
+    starts = np.cumsum(sizes) - sizes
+    world = _world_vertices(m)
+    return np.array([world[idx[starts[f] : starts[f] + sizes[f]]].mean(axis=0) for f in faces])
