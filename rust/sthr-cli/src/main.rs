@@ -158,7 +158,11 @@ fn build(arg: &SceneArg) -> Result<(Scene, String)> {
                     "spots" => scenes::spots_subdivided(frames_or(600), d),
                     "shelf" => scenes::shelf_with(d, frames_or(scenes::SHELF_FRAMES)),
                     "robots" => scenes::robots_with(d, frames_or(scenes::ROBOTS_FRAMES)),
-                    n => bail!("scene '{n}' has no --detail (spots, shelf and robots do)"),
+                    // Cells per metre.
+                    "lit_room" => scenes::lit_room(frames_or(24), 1.0 / d.max(1) as f64),
+                    n => {
+                        bail!("scene '{n}' has no --detail (spots, shelf, robots and lit_room do)")
+                    }
                 };
                 s.version = sthr::scene::SCENE_FORMAT_VERSION;
                 return Ok((s, format!("built-in '{name}' at detail {d}")));

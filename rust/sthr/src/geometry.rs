@@ -325,6 +325,12 @@ pub fn polygon_samples(poly: &[DVec3], rule: &Rule2) -> Vec<(DVec3, f64)> {
 /// Clip a polygon to the half-space n·(y − x) ≥ 0 (Sutherland–Hodgman). At most 8 vertices out.
 fn clip_to_halfspace(poly: &[DVec3], x: DVec3, n: DVec3, out: &mut Vec<DVec3>) {
     out.clear();
+    clip_each(poly, x, n, |p| out.push(p));
+}
+
+/// The vertices of `poly` clipped to the half-space n·(p − x) ≥ 0 (Sutherland–Hodgman), in
+/// order, handed to `emit`.
+fn clip_each(poly: &[DVec3], x: DVec3, n: DVec3, mut emit: impl FnMut(DVec3)) {
     let k = poly.len();
     for i in 0..k {
         let a = poly[i];
@@ -332,11 +338,11 @@ fn clip_to_halfspace(poly: &[DVec3], x: DVec3, n: DVec3, out: &mut Vec<DVec3>) {
         let da = n.dot(a - x);
         let db = n.dot(b - x);
         if da >= 0.0 {
-            out.push(a);
+            emit(a);
         }
         if (da >= 0.0) != (db >= 0.0) {
             let s = da / (da - db);
-            out.push(a + s * (b - a));
+            emit(a + s * (b - a));
         }
     }
 }
@@ -372,8 +378,21 @@ pub fn point_to_polygon(
     if !two_sided && emitter_normal.dot(x - poly[0]) <= tol {
         return 0.0;
     }
-    let mut clipped = Vec::with_capacity(8);
-    clip_to_halfspace(poly, x, n, &mut clipped);
+    // Clipping a k-gon by a half-space leaves at most k + 1 vertices: on the stack for the
+    // element polygons (k ≤ 4) and the clipped parts made of them, in a Vec beyond.
+    let mut stack = [DVec3::ZERO; 8];
+    let mut heap = Vec::new();
+    let clipped: &[DVec3] = if poly.len() < stack.len() {
+        let mut k = 0;
+        clip_each(poly, x, n, |p| {
+            stack[k] = p;
+            k += 1;
+        });
+        &stack[..k]
+    } else {
+        clip_to_halfspace(poly, x, n, &mut heap);
+        &heap
+    };
     if clipped.len() < 3 || clipped.iter().all(|p| n.dot(*p - x).abs() <= tol) {
         return 0.0;
     }

@@ -449,13 +449,41 @@ impl Solution {
         (emitted, absorbed)
     }
 
+    /// Area-weighted mean radiance of each object's leaves at frame index `frame` (zero for an
+    /// object with no usable face).
+    #[must_use]
+    pub fn object_means(&self, frame: usize) -> Vec<[f64; 3]> {
+        let n = self.patch_of.len();
+        let (mut b, mut area) = (vec![[0.0; 3]; n], vec![0.0; n]);
+        self.for_each_leaf_of(frame, |obj, a, _, bl, _| {
+            for ch in 0..3 {
+                b[obj][ch] += a * bl[ch];
+            }
+            area[obj] += a;
+        });
+        b.iter()
+            .zip(&area)
+            .map(|(v, a)| if *a > 0.0 { v.map(|x| x / a) } else { [0.0; 3] })
+            .collect()
+    }
+
     /// Visit every leaf under frame `frame`'s time: (area, reflectance, radiance, emission).
     fn for_each_leaf(&self, frame: usize, mut f: impl FnMut(f64, [f64; 3], [f64; 3], [f64; 3])) {
+        self.for_each_leaf_of(frame, |_, a, rho, b, e| f(a, rho, b, e));
+    }
+
+    /// [`Self::for_each_leaf`] with each leaf's object index first.
+    fn for_each_leaf_of(
+        &self,
+        frame: usize,
+        mut f: impl FnMut(usize, f64, [f64; 3], [f64; 3], [f64; 3]),
+    ) {
         let part = self.part_for(frame);
         let (h, tr) = (&part.hierarchy, &part.transport);
         let t = self.frames.time(frame);
         for &root in &h.roots {
-            let rho = tr.patches[h.get(root).patch as usize].rho;
+            let patch = &tr.patches[h.get(root).patch as usize];
+            let (rho, obj) = (patch.rho, patch.object as usize);
             let mut stack = vec![root];
             while let Some(id) = stack.pop() {
                 let el = h.get(id);
@@ -469,7 +497,7 @@ impl Solution {
                         let b = [0, 1, 2].map(|ch| crate::basis::eval(&el.b[ch], h.order, s));
                         let e =
                             [0, 1, 2].map(|ch| crate::basis::eval(&el.emission[ch], h.order, s));
-                        f(el.area, rho, b, e);
+                        f(obj, el.area, rho, b, e);
                     }
                 }
             }

@@ -59,7 +59,21 @@ pub struct Link {
     pub interval: Interval,
     /// A link with a cluster end: the oracle's bound over each half of `interval`.
     pub halves: [f32; 2],
+    /// A link with a cluster end: [`CLUSTER_NEAR`], [`CLUSTER_CONSTANT`], [`CLUSTER_JUDGED`].
+    pub cluster_flags: u8,
+    /// A cluster link kept by its control errors (`cluster::control`): the largest deviation
+    /// and the |mean| of those errors per unit of the emitter's brightness then, and that
+    /// brightness. Errors are linear in the emitter's radiance, so a later pass rescales them
+    /// instead of evaluating the control points again while they stay within ε.
+    pub judged: [f32; 3],
 }
+
+/// `Link::cluster_flags`: the ends' boxes are closer than the emitter's radius.
+const CLUSTER_NEAR: u8 = 1;
+/// `Link::cluster_flags`: the kernel does not change over the link's interval.
+const CLUSTER_CONSTANT: u8 = 2;
+/// `Link::cluster_flags`: `Link::judged` holds the control errors of an earlier pass.
+const CLUSTER_JUDGED: u8 = 4;
 
 impl Link {
     fn new(receiver: ElemId, source: Source) -> Self {
@@ -73,6 +87,8 @@ impl Link {
             emit_w: Vec::new(),
             interval: Interval::ROOT,
             halves: [0.0; 2],
+            cluster_flags: 0,
+            judged: [0.0; 3],
         }
     }
 
@@ -233,6 +249,7 @@ fn accumulate(total: &mut Stats, s: &Stats) {
     total.refine_seconds += s.refine_seconds;
     total.gather_seconds += s.gather_seconds;
     total.push_pull_seconds += s.push_pull_seconds;
+    total.radiance_scale = total.radiance_scale.max(s.radiance_scale);
     total.element_bytes = total.element_bytes.max(s.element_bytes);
     total.link_bytes = total.link_bytes.max(s.link_bytes);
 }
@@ -371,11 +388,14 @@ impl Solver<'_> {
             refined_last = false;
             // Re-refine once the radiance has changed by half the threshold of its own size
             // (the oracle's verdicts move with B; re-judging every iteration would be wasted).
+            // The size is that of the reflected radiance B − Lₑ: with the emission in it, a
+            // link accepted while its emitter was still dark was never judged again, however
+            // bright the emitter became (notes/cluster-error.md).
             let b_max = self
                 .h
                 .elements
                 .iter()
-                .flat_map(|e| e.b.iter().map(|c| c[0]))
+                .flat_map(|e| (0..3).map(|ch| e.b[ch][0] - e.emission[ch][0]))
                 .fold(self.scale, f64::max);
             if since > 0.5 * self.settings.threshold * b_max {
                 since = 0.0;
@@ -528,6 +548,8 @@ impl Solver<'_> {
                     l.halves = t.halves.map(|v| v as f32);
                     l.control = t.cosines;
                     l.emit_w = t.emit_weights;
+                    l.cluster_flags =
+                        u8::from(t.near) * CLUSTER_NEAR + u8::from(t.constant) * CLUSTER_CONSTANT;
                 }
                 Source::Element(e) => {
                     let t = tr.element_transfer(h, l.receiver, e);
@@ -571,7 +593,14 @@ impl Solver<'_> {
     /// The oracle's verdict on a link with the current radiance. `share` is the link's part of
     /// what its receiver gathers (time mean, channel sum; 1 when unknown): the part of ε its
     /// emitter-spread bias may use.
-    fn verdict(&self, l: &Link, share: f64) -> Verdict {
+    fn verdict(&self, l: &Link, share: f64) -> (Verdict, Option<[f32; 3]>) {
+        let mut judged = None;
+        let v = self.verdict_with(l, share, &mut judged);
+        (v, judged)
+    }
+
+    /// [`Self::verdict`]; `judged` receives a cluster link's fresh control errors.
+    fn verdict_with(&self, l: &Link, share: f64, judged: &mut Option<[f32; 3]>) -> Verdict {
         if let Source::Element(e) = l.source {
             if is_cluster(e) || is_cluster(l.receiver) {
                 // Cluster links: bound ρ_max · B_max · g_max against ε (cluster module docs).
@@ -588,9 +617,76 @@ impl Solver<'_> {
                 } else {
                     (0..3).map(|ch| self.h.get(e).b[ch][0]).fold(0.0, f64::max)
                 };
+                // The bound holds the link's whole error, bias included: biases of one sign add
+                // up over a receiver's links, so it is charged 1/share times (see below).
+                let share = share.clamp(1e-6, 1.0);
                 let err = rho * b * l.light_err;
-                if !(err > self.eps || (err.is_nan() && b > 0.0)) {
+                if !(err > self.eps * share || (err.is_nan() && b > 0.0)) {
                     return Verdict::Keep;
+                }
+                // Large enough to matter: judge the approximation itself where the cluster
+                // transfer can be trusted to be evaluated (seed §3.4 applied to clusters, see
+                // `cluster::control`), by what it delivers at control points and times against
+                // the members' own transfers.
+                let near = l.cluster_flags & CLUSTER_NEAR != 0 || l.receiver == e;
+                if near && err <= self.eps {
+                    // Near ends (the boxes closer than the emitter's radius): the bound is
+                    // g_box, loose by construction; charged per link (charged 1/share times it
+                    // refined every near link of ROBOTS: 8 frames, 132 k → 666 k links).
+                    return Verdict::Keep;
+                }
+                if !near {
+                    if l.cluster_flags & CLUSTER_JUDGED != 0 && l.judged[2] > 0.0 {
+                        let [dev, mean, _] = l.judged.map(f64::from);
+                        if b * (dev + mean) <= self.eps {
+                            return Verdict::Keep;
+                        }
+                    }
+                    let view = crate::cluster::control::ClusterLink {
+                        receiver: l.receiver,
+                        emitter: e,
+                        interval: l.interval,
+                        value: self.link_value(l),
+                        shares: if is_cluster(l.receiver) {
+                            &l.control
+                        } else {
+                            &[]
+                        },
+                        constant: l.cluster_flags & CLUSTER_CONSTANT != 0,
+                    };
+                    let e = crate::cluster::control::cluster_errors(
+                        &self.tr,
+                        &self.h,
+                        &self.clusters,
+                        &view,
+                    );
+                    // Charged like an element link's ‖e‖∞: the largest deviation from the mean
+                    // error plus that mean (the link's bias on its receiver). (Charging the
+                    // bias 1/share times, as the emitter-spread bias of element links, refined
+                    // on the control points' sampling noise: on the 321-face room, 4× the time
+                    // for no better agreement with a fine unclustered solve.)
+                    let charged = e.max_deviation + e.mean.abs();
+                    // A time split helps where the receiver then gets what the link delivers
+                    // over each half on a basis over that half: a face (split in time as
+                    // needed, `refine_cluster`). A cluster's members take the link's light on
+                    // their bases over the whole animation, so there the link is split in space
+                    // until its receivers are faces.
+                    let v = match decide(charged, &e.errors, e.points, e.times, self.eps) {
+                        Verdict::Time
+                            if !self.tr.can_split_time(l.interval) || is_cluster(l.receiver) =>
+                        {
+                            Verdict::Space
+                        }
+                        v => v,
+                    };
+                    if v == Verdict::Keep && b > 0.0 {
+                        *judged = Some([
+                            (e.max_deviation / b) as f32,
+                            (e.mean.abs() / b) as f32,
+                            b as f32,
+                        ]);
+                    }
+                    return v;
                 }
                 // Split in time where that alone lets one half of the interval pass (an end that
                 // moves away, or comes close, during it): each half-interval cluster is bounded
@@ -687,7 +783,7 @@ impl Solver<'_> {
             // reflected radiance ρ·Σ_l |I_kl| stays below cutoff·ε at all times cannot err by
             // more than that together, and are kept as they are.
             let cutoff = self.settings.transfer_cutoff * self.eps;
-            let verdicts: Vec<Verdict> = {
+            let verdicts: Vec<(Verdict, Option<[f32; 3]>)> = {
                 let this = &*self;
                 pending
                     .par_iter()
@@ -698,20 +794,30 @@ impl Solver<'_> {
                             let rho = this.rho[this.h.get(l.receiver).patch as usize];
                             let rho_max = rho.iter().copied().fold(0.0, f64::max);
                             if rho_max * peak[l.receiver as usize] < cutoff {
-                                return Verdict::Keep;
+                                return (Verdict::Keep, None);
                             }
                         }
-                        let total = if is_cluster(l.receiver) {
-                            0.0
-                        } else {
-                            gathered[l.receiver as usize]
-                        };
-                        let share = if total > 0.0 {
-                            let v = this.link_value(l);
-                            (0..3).map(|ch| v[ch][0]).sum::<f64>() / total
-                        } else {
-                            1.0
-                        };
+                        // The link's share of what its receiver gathers (for a cluster receiver,
+                        // of what its members gather).
+                        let v = this.link_value(l);
+                        let mine = (0..3).map(|ch| v[ch][0]).sum::<f64>();
+                        // For a link with a cluster end, what the receiving faces gather in
+                        // all (pushed from their ancestors' links and pulled from their
+                        // descendants' since the last push-pull: their reflected radiance over
+                        // ρ) when that is more than the links landing on them carry.
+                        let cluster_link = is_cluster(l.receiver)
+                            || matches!(l.source, Source::Element(e) if is_cluster(e));
+                        let (deposit, total) =
+                            this.link_targets(l)
+                                .iter()
+                                .fold((0.0, 0.0), |(d, t), &(m, w)| {
+                                    let mut g = gathered[m as usize];
+                                    if cluster_link {
+                                        g = g.max(this.irradiance_of(m));
+                                    }
+                                    (d + w * mine, t + g)
+                                });
+                        let share = if total > 0.0 { deposit / total } else { 1.0 };
                         this.verdict(l, share)
                     })
                     .collect()
@@ -719,7 +825,11 @@ impl Solver<'_> {
             self.stats.oracle_calls += pending.len() as u64;
             let mut dead = vec![false; self.links.len()];
             let mut fresh: Vec<Link> = Vec::new();
-            for (&i, v) in pending.iter().zip(&verdicts) {
+            for (&i, (v, judged)) in pending.iter().zip(&verdicts) {
+                if let Some(j) = judged {
+                    self.links[i].judged = *j;
+                    self.links[i].cluster_flags |= CLUSTER_JUDGED;
+                }
                 if *v == Verdict::Keep {
                     continue;
                 }
@@ -846,6 +956,75 @@ impl Solver<'_> {
         }
     }
 
+    /// Whether two nodes lie in one plane, facing the same way, and move together: a floor's
+    /// parts never light each other (the faces' own test is `Transport::never_facing`).
+    fn coplanar(&self, a: u32, b: u32) -> bool {
+        use crate::cluster::Plane;
+        let plane = |id: u32| -> Option<(Plane, f64)> {
+            if is_cluster(id) {
+                let c = self.clusters.get(id);
+                c.plane.map(|p| (p, (c.hi - c.lo).length()))
+            } else {
+                Some(Plane::of_element(&self.tr, &self.h, id))
+            }
+        };
+        match (plane(a), plane(b)) {
+            (Some((pa, sa)), Some((pb, sb))) => {
+                let two_sided = |id: u32| {
+                    let faces: Vec<ElemId> = if is_cluster(id) {
+                        self.clusters.get(id).members.clone()
+                    } else {
+                        vec![id]
+                    };
+                    faces
+                        .iter()
+                        .any(|&m| self.tr.patches[self.h.get(m).patch as usize].two_sided)
+                };
+                pa.same(&pb, sa.max(sb)) && !two_sided(a) && !two_sided(b)
+            }
+            _ => false,
+        }
+    }
+
+    /// What element `e` gathers in all, from its radiance: Σ_c (B_c − Lₑ_c)/ρ_c over the
+    /// channels with ρ_c > 0 (time means; the units of a link's gathered value).
+    fn irradiance_of(&self, e: ElemId) -> f64 {
+        let el = self.h.get(e);
+        let rho = self.rho[el.patch as usize];
+        (0..3)
+            .filter(|&ch| rho[ch] > 0.0)
+            .map(|ch| ((el.b[ch][0] - el.emission[ch][0]) / rho[ch]).max(0.0))
+            .sum()
+    }
+
+    /// Whether every face of a node (a cluster or an element) has ρ = 0.
+    fn node_black(&self, id: u32) -> bool {
+        let black = |e: ElemId| {
+            self.tr.patches[self.h.get(e).patch as usize]
+                .rho
+                .iter()
+                .all(|v| *v == 0.0)
+        };
+        if is_cluster(id) {
+            self.clusters.get(id).members.iter().all(|&m| black(m))
+        } else {
+            black(id)
+        }
+    }
+
+    /// Whether no face of a node can ever send light: ρ = 0 and no emission.
+    fn node_dark(&self, id: u32) -> bool {
+        let dark = |e: ElemId| {
+            let p = &self.tr.patches[self.h.get(e).patch as usize];
+            p.rho.iter().all(|v| *v == 0.0) && p.emission.iter().all(|v| *v == 0.0)
+        };
+        if is_cluster(id) {
+            self.clusters.get(id).members.iter().all(|&m| dark(m))
+        } else {
+            dark(id)
+        }
+    }
+
     /// Whether a face-to-face link can carry light at all (see `initial_links`).
     fn surface_pair_ok(&self, k: ElemId, l: ElemId) -> bool {
         let (pk, pl) = (
@@ -869,14 +1048,25 @@ impl Solver<'_> {
         };
         if time {
             self.stats.cluster_time_splits += 1;
-            return iv
-                .children()
-                .into_iter()
-                .map(|c| Link {
-                    interval: c,
-                    ..Link::new(k, src)
-                })
-                .collect();
+            let mut out = Vec::new();
+            for c in iv.children() {
+                if is_cluster(k) {
+                    out.push(Link {
+                        interval: c,
+                        ..Link::new(k, src)
+                    });
+                } else {
+                    // A face receiver is taken over each half (split in time as needed), so
+                    // that what the link delivers over the half lands on a basis over the half.
+                    for r in self.receivers_over(k, c) {
+                        out.push(Link {
+                            interval: c,
+                            ..Link::new(r, src)
+                        });
+                    }
+                }
+            }
+            return out;
         }
         let mut pairs = Vec::new();
         let push = |s: &Self, a: u32, b: u32, out: &mut Vec<(u32, u32)>| {
@@ -884,6 +1074,11 @@ impl Solver<'_> {
                 return;
             }
             if !is_cluster(a) && !is_cluster(b) && !s.surface_pair_ok(a, b) {
+                return;
+            }
+            // A receiver that reflects nothing, or an emitter that can never send light (black
+            // and not emitting), carries no light: no link, as between faces.
+            if s.node_black(a) || s.node_dark(b) || s.coplanar(a, b) {
                 return;
             }
             out.push((a, b));
@@ -1274,6 +1469,7 @@ impl Solver<'_> {
         s.links = self.links.len() - s.light_links;
         s.shadow_rays = self.tr.rays.load(Ordering::Relaxed);
         s.interactions = self.tr.interactions.load(Ordering::Relaxed);
+        s.radiance_scale = self.scale;
         s.element_bytes = (self.h.elements.len() * ELEMENT_BYTES) as u64;
         s.link_bytes = self.links.iter().map(link_bytes).sum::<usize>() as u64;
         s

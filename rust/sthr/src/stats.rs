@@ -55,6 +55,9 @@ pub struct Stats {
     pub peak_memory_mb: f64,
     /// Threads used.
     pub threads: usize,
+    /// The radiance scale the threshold is relative to (W·sr⁻¹·m⁻²): ε·scale is the oracle's
+    /// absolute tolerance. The largest over the frames of a frame-by-frame solve.
+    pub radiance_scale: f64,
 }
 
 /// Peak resident set size of this process in MB (Linux), 0 elsewhere.

@@ -1056,7 +1056,7 @@ impl Transport {
 
     /// Lambert's point-to-polygon form factor F(x, n → P_l) without visibility (both
     /// hemispheres for a two-sided receiver).
-    fn unoccluded_factor(
+    pub(crate) fn unoccluded_factor(
         &self,
         x: DVec3,
         n: DVec3,
@@ -1088,7 +1088,7 @@ impl Transport {
     /// indirect light rose 8–15 % at the default threshold when this changed). Where every
     /// sample is at a grazing angle (Σ k = 0) the area weights are used.
     #[allow(clippy::too_many_arguments)]
-    fn visible_fraction(
+    pub(crate) fn visible_fraction(
         &self,
         x: DVec3,
         n: DVec3,
@@ -1850,6 +1850,11 @@ pub struct ClusterTransfer {
     /// For a cluster emitter: each member's weight (time mean of its geometric factor with
     /// visibility, averaged over the receiver); the gather sums weight × member radiance.
     pub emit_weights: Vec<f32>,
+    /// The two ends' boxes are closer than the emitter's radius over the interval: the
+    /// point-to-point sums between centroids are not to be trusted, and the bound is g_box.
+    pub near: bool,
+    /// The kernel does not change over the interval (static ends and occluders).
+    pub constant: bool,
 }
 
 /// Cluster members (centroid, normal, area, two-sidedness) in structure-of-arrays form, so that
@@ -1900,7 +1905,7 @@ impl Members {
             let cx = ((n.x * dx + n.y * dy + n.z * dz) / r).max(0.0);
             let cy = -(nx[j] * dx + ny[j] * dy + nz[j] * dz) / r;
             let cy = if self.two_sided[j] { cy.abs() } else { cy };
-            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2);
+            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2 + self.area[j]);
         }
         out
     }
@@ -1959,6 +1964,8 @@ struct NodeGeom {
     face: Option<PlacedFace>,
     /// For a cluster receiver: each member's irradiance factor E_i without visibility.
     e_i: Vec<f64>,
+    /// For a cluster receiver: E_i weighted by the emitter members' brightness (the shares).
+    e_beta: Vec<f64>,
 }
 
 /// Geometric factors from the emitter at one receiver point x with normal n.
@@ -1973,11 +1980,26 @@ struct PointGeom {
 }
 
 impl Transport {
-    /// Up to eight items, evenly spread over the list: items[⌊i·n/k⌋] for i < k = min(n, 8).
-    fn sampled<T: Copy>(items: &[T]) -> Vec<T> {
-        let n = items.len();
-        let k = n.min(8);
-        (0..k).map(|i| items[i * n / k]).collect()
+    /// Brightness β_j of each member of an emitting cluster: its largest channel of time-mean
+    /// radiance; where every member is dark (no light has reached them yet), 1 for the members
+    /// that can ever send light (ρ > 0 or emission) and 0 for the others.
+    pub(crate) fn member_brightness(&self, h: &Hierarchy, c: &crate::cluster::Cluster) -> Vec<f64> {
+        let b: Vec<f64> = c
+            .members
+            .iter()
+            .map(|&m| (0..3).map(|ch| h.get(m).b[ch][0]).fold(0.0, f64::max))
+            .collect();
+        if b.iter().any(|v| *v > 0.0) {
+            return b;
+        }
+        c.members
+            .iter()
+            .map(|&m| {
+                let p = &self.patches[h.get(m).patch as usize];
+                let bright = p.rho.iter().any(|v| *v > 0.0) || p.emission.iter().any(|v| *v > 0.0);
+                f64::from(u8::from(bright))
+            })
+            .collect()
     }
 
     /// World centroid (corner mean) and unit normal of element `e` at time t.
@@ -2037,12 +2059,18 @@ impl Transport {
         }
     }
 
-    /// Irradiance factor of each receiving member at one time without visibility:
-    /// E_i = Σ_j A_j cosθ_i cosθ_j / (π r_ij²) over the emitter's members (point-to-point between
-    /// centroids; at most 64 emitter members, evenly spread and scaled by area), or the exact
-    /// point-to-polygon factor F(x_i, n_i → P_l) for a face emitter. `recv` holds the receiving
-    /// members' (centroid, normal) and `emit` the emitter members' (cluster emitter), or `face`
-    /// is the emitter face's placement.
+    /// Irradiance factor of each receiving member at one time without visibility, weighted by
+    /// what the emitter's members send: E_i = Σ_j β_j A_j cosθ_i cosθ_j / (π r_ij²) over the
+    /// emitter's members j with brightness β_j ([`Transport::member_brightness`];
+    /// point-to-point between centroids), or the exact point-to-polygon factor
+    /// F(x_i, n_i → P_l) for a face emitter. Only the distribution of E_i over the members
+    /// matters (the immediate push hands member i the share E_i / Ē): weighted by β, a lamp in
+    /// a cluster of black ceiling faces spreads its light over the receivers as the lamp does,
+    /// not as the whole ceiling would (notes/cluster-error.md). The sum over j is estimated
+    /// with at most 64 members picked at the quantiles of the cumulative β_j A_j (each standing
+    /// for 1/64 of the total), so every bright member is among them. `recv` holds the
+    /// receiving members' (centroid, normal) and `emit` the emitter members' (cluster emitter),
+    /// or `face` is the emitter face's placement.
     #[allow(clippy::too_many_arguments)]
     fn member_irradiance(
         &self,
@@ -2053,6 +2081,7 @@ impl Transport {
         l: u32,
         emit: &[(DVec3, DVec3)],
         face: Option<&PlacedFace>,
+        beta: &[f64],
     ) -> Vec<f64> {
         let at: Vec<(DVec3, DVec3, bool)> = cl
             .get(k)
@@ -2077,25 +2106,17 @@ impl Transport {
                 .collect()
         } else {
             let members = &cl.get(l).members;
-            let step = members.len().div_ceil(64).max(1);
-            let a_all: f64 = members.iter().map(|&e| h.get(e).area).sum();
-            let a_picked: f64 = members.iter().step_by(step).map(|&e| h.get(e).area).sum();
-            let scale = if a_picked > 0.0 {
-                a_all / a_picked
-            } else {
-                0.0
-            };
-            let src: Vec<(DVec3, DVec3, f64, bool)> = members
+            let weight: Vec<f64> = members
                 .iter()
-                .zip(emit)
-                .step_by(step)
-                .map(|(&e, &(y, ny))| {
-                    (
-                        y,
-                        ny,
-                        h.get(e).area * scale,
-                        self.patches[h.get(e).patch as usize].two_sided,
-                    )
+                .zip(beta)
+                .map(|(&e, b)| b * h.get(e).area)
+                .collect();
+            let src: Vec<(DVec3, DVec3, f64, bool)> = crate::cluster::quantile_picks(&weight, 64)
+                .into_iter()
+                .map(|(j, w)| {
+                    let e = members[j];
+                    let (y, ny) = emit[j];
+                    (y, ny, w, self.patches[h.get(e).patch as usize].two_sided)
                 })
                 .collect();
             let recv = Members::new(at.iter().map(|&(x, n, two)| (x, n, 1.0, two)));
@@ -2114,6 +2135,7 @@ impl Transport {
         k: u32,
         l: u32,
         t: f64,
+        beta: &[f64],
     ) -> NodeGeom {
         use crate::cluster::is_cluster;
         let fk = is_cluster(k).then(|| self.cluster_frames(h, cl.get(k), t));
@@ -2123,32 +2145,55 @@ impl Transport {
             None => self.centroid_at(h, l, t).0,
         };
         let pts: Vec<(DVec3, DVec3, u32, f64)> = if let Some(fk) = &fk {
-            // Sample the members that face the emitter (the others receive nothing, and rays
-            // from them would cross their own object).
+            // Sample the members that face the emitter and reflect (the others pass no light
+            // on, and rays from those facing away would cross their own object).
             let recv_members = &cl.get(k).members;
             let facing: Vec<usize> = (0..recv_members.len())
                 .filter(|&i| {
                     let (x, n) = fk[i];
-                    self.patches[h.get(recv_members[i]).patch as usize].two_sided
-                        || n.dot(c_emit - x) > 0.0
+                    let p = &self.patches[h.get(recv_members[i]).patch as usize];
+                    p.rho.iter().any(|r| *r > 0.0) && (p.two_sided || n.dot(c_emit - x) > 0.0)
                 })
                 .collect();
-            let s = if facing.is_empty() {
-                Self::sampled(&(0..recv_members.len()).collect::<Vec<_>>())
+            let candidates: Vec<usize> = if facing.is_empty() {
+                (0..recv_members.len()).collect()
             } else {
-                Self::sampled(&facing)
+                facing
             };
-            s.iter()
-                .map(|&i| {
-                    let x = fk[i].0;
-                    (
+            // Eight points, spread over the candidates by area (a large member gets several):
+            // each at a jittered place of its face fixed in the face's own frame, not at its
+            // centroid, which an object in front of the face's middle (a lamp under a ceiling)
+            // can hide entirely.
+            let weight: Vec<f64> = candidates
+                .iter()
+                .map(|&i| h.get(recv_members[i]).area.max(1e-300))
+                .collect();
+            let total: f64 = weight.iter().sum();
+            let mut pts = Vec::with_capacity(8);
+            for (j, share) in crate::cluster::quantile_picks(&weight, 8) {
+                let i = candidates[j];
+                let el = h.get(recv_members[i]);
+                let count = ((share / total * 8.0).round() as usize).max(1);
+                let face = self.place(el.patch, t);
+                for q in 0..count {
+                    let hsh = splitmix64(
+                        u64::from(el.patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ q as u64,
+                    );
+                    let mut a = (hsh >> 11) as f64 / (1u64 << 53) as f64;
+                    let mut b = (splitmix64(hsh) >> 11) as f64 / (1u64 << 53) as f64;
+                    if el.region.is_tri() && a + b > 1.0 {
+                        (a, b) = (1.0 - a, 1.0 - b);
+                    }
+                    let x = face.point(el.region.to_face(a, b));
+                    pts.push((
                         x,
                         (c_emit - x).normalize_or_zero(),
-                        h.get(recv_members[i]).patch,
-                        1.0 / s.len() as f64,
-                    )
-                })
-                .collect()
+                        el.patch,
+                        share / total / count as f64,
+                    ));
+                }
+            }
+            pts
         } else {
             let ek = h.get(k);
             let f = self.place(ek.patch, t);
@@ -2176,15 +2221,15 @@ impl Transport {
                 .map(|&(x, n, _, _)| {
                     let geos = geo_members.factors_to(x, n);
                     let total: f64 = geos.iter().sum();
-                    // The (up to 8) largest contributors g_j > 0, largest first, under the
-                    // strict order (g_j descending, then j): kept sorted while scanning.
+                    // The (up to 8) largest contributors β_j g_j > 0, largest first, under the
+                    // strict order (β_j g_j descending, then j): kept sorted while scanning.
                     let mut top: Vec<usize> = Vec::with_capacity(9);
                     if total > 0.0 {
-                        let before = |a: usize, b: usize| {
-                            geos[b].total_cmp(&geos[a]).then(a.cmp(&b)).is_lt()
-                        };
-                        for (j, &gj) in geos.iter().enumerate() {
-                            if gj > 0.0 && (top.len() < 8 || before(j, top[7])) {
+                        let c = |j: usize| beta[j] * geos[j];
+                        let before =
+                            |a: usize, b: usize| c(b).total_cmp(&c(a)).then(a.cmp(&b)).is_lt();
+                        for j in 0..geos.len() {
+                            if c(j) > 0.0 && (top.len() < 8 || before(j, top[7])) {
                                 let at = top.partition_point(|&i| before(i, j));
                                 top.insert(at, j);
                                 top.truncate(8);
@@ -2208,11 +2253,22 @@ impl Transport {
                 })
                 .collect()
         };
-        let e_i = match &fk {
+        // Each receiving member's geometric irradiance factor (every emitter member by its
+        // area: the magnitude, consistent with the emitter's mix of all its members) and the
+        // same weighted by what the emitter's members send (the distribution over members).
+        let (e_i, e_beta) = match &fk {
             Some(fk) => {
-                self.member_irradiance(h, cl, k, fk, l, fl.as_deref().unwrap_or(&[]), face.as_ref())
+                let emit = fl.as_deref().unwrap_or(&[]);
+                let ones = vec![1.0; beta.len()];
+                let geo = self.member_irradiance(h, cl, k, fk, l, emit, face.as_ref(), &ones);
+                let weighted = if is_cluster(l) {
+                    self.member_irradiance(h, cl, k, fk, l, emit, face.as_ref(), beta)
+                } else {
+                    geo.clone()
+                };
+                (geo, weighted)
             }
-            None => Vec::new(),
+            None => (Vec::new(), Vec::new()),
         };
         NodeGeom {
             pts,
@@ -2220,6 +2276,7 @@ impl Transport {
             emit_at,
             face,
             e_i,
+            e_beta,
         }
     }
 
@@ -2275,6 +2332,8 @@ impl Transport {
                 halves: [f64::INFINITY; 2],
                 cosines,
                 emit_weights: emit_w,
+                near: true,
+                constant: false,
             };
         }
         // Static ends that no moving object can come between: one time node suffices.
@@ -2381,6 +2440,11 @@ impl Transport {
         // Static ends: the geometry is the same at every node (see [`NodeGeom`]); only the
         // shadow rays are cast again at each node, against the occluders of that time.
         let mut fixed_geom: Option<NodeGeom> = None;
+        let beta = if is_cluster(l) {
+            self.member_brightness(h, cl.get(l))
+        } else {
+            Vec::new()
+        };
         // Static ends also see the same static occluders at every node: their verdicts are
         // cast once and reused, and only the moving candidates in the shaft at t are tested
         // per node ([`LinkRays`]).
@@ -2390,9 +2454,9 @@ impl Transport {
             let snapshot = rays.begin(t);
             let fresh;
             let geom: &NodeGeom = if all_static {
-                fixed_geom.get_or_insert_with(|| self.node_geom(h, cl, k, l, t))
+                fixed_geom.get_or_insert_with(|| self.node_geom(h, cl, k, l, t, &beta))
             } else {
-                fresh = self.node_geom(h, cl, k, l, t);
+                fresh = self.node_geom(h, cl, k, l, t, &beta);
                 &fresh
             };
             let half = usize::from(t >= t_mid);
@@ -2415,7 +2479,8 @@ impl Transport {
                     let capped = pg.total.min(cap);
                     let scale = capped / pg.total;
                     // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
-                    // weighted by their contribution.
+                    // weighted by their contribution β_j g_j (weighted by g_j alone, the black
+                    // ceiling faces a lamp hides set the lamp's own Ṽ).
                     let rpatch = &self.patches[rp as usize];
                     let (mut seen, mut wsum) = (0.0, 0.0);
                     for &j in &pg.top {
@@ -2427,9 +2492,9 @@ impl Transport {
                             geom.emit_at[j],
                             [(rpatch.object, rpatch.face), (ep.object, ep.face)],
                         ) {
-                            seen += pg.geos[j];
+                            seen += beta[j] * pg.geos[j];
                         }
-                        wsum += pg.geos[j];
+                        wsum += beta[j] * pg.geos[j];
                     }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
@@ -2471,9 +2536,18 @@ impl Transport {
             } else {
                 let e_i: Vec<f64> = geom.e_i.iter().map(|e| e.min(cap)).collect();
                 let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
-                for (c, e) in cosines.iter_mut().zip(&e_i) {
-                    if mean > 0.0 {
-                        *c += (w * e / mean) as f32;
+                // Member i's share E_i^β / mean E^β: its irradiance weighted by what the
+                // emitter's members send, so that a lamp among black faces is spread as the
+                // lamp is; the magnitude Ē is geometric.
+                let mean_beta = geom.e_beta.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                let (dist, norm) = if mean_beta > 0.0 {
+                    (&geom.e_beta, mean_beta)
+                } else {
+                    (&e_i, mean)
+                };
+                for (c, e) in cosines.iter_mut().zip(dist) {
+                    if norm > 0.0 {
+                        *c += (w * e / norm) as f32;
                     }
                 }
                 // The matrix carries Ē·Ṽ; emitter weights are rescaled to sum to it.
@@ -2511,7 +2585,8 @@ impl Transport {
             }
         }
         if constant {
-            sampled[1] = sampled[0];
+            // The one node (the middle) landed in the second half: both halves have its value.
+            sampled = [sampled[1]; 2];
         }
         let bound_of = |s: f64, (gb, near): (f64, bool)| if near { gb } else { s.min(gb) };
         let halves = [
@@ -2524,6 +2599,8 @@ impl Transport {
             halves,
             cosines,
             emit_weights: emit_w,
+            near,
+            constant,
         }
     }
 }

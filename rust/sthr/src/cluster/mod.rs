@@ -27,6 +27,8 @@
 //! Once both ends are faces, the receiver is taken over exactly the link's interval: its
 //! elements over that interval, split in time as needed (the contained surface duplicated).
 
+pub mod control;
+
 use crate::basis::Interval;
 use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};
 use crate::transport::Transport;
@@ -62,6 +64,52 @@ pub struct Cluster {
     pub rho_max: f64,
     /// The members grouped by rigid motion (see [`MotionGroup`]).
     pub groups: Vec<MotionGroup>,
+    /// When every member lies in one plane, faces one way and moves with one motion: that
+    /// motion and the plane in its own space (unit normal n, offset n·x). Two such nodes in
+    /// the same plane of the same motion never exchange light.
+    pub plane: Option<Plane>,
+}
+
+/// A plane n·x = d in the space of rigid motion `motion` (see [`Cluster::plane`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Plane {
+    /// Motion index.
+    pub motion: u32,
+    /// Unit normal.
+    pub normal: DVec3,
+    /// Offset n·x.
+    pub offset: f64,
+}
+
+impl Plane {
+    /// The plane of element `e` in its motion's space, with `scale` the size its offsets are
+    /// compared on (the element's largest extent).
+    #[must_use]
+    pub fn of_element(tr: &Transport, h: &Hierarchy, e: ElemId) -> (Plane, f64) {
+        let el = h.get(e);
+        let p = &tr.patches[el.patch as usize];
+        let local = p.place(&glam::DAffine3::IDENTITY);
+        let (poly, n) = local.polygon(&el.region);
+        let size = (1..n)
+            .map(|i| (poly[i] - poly[0]).length())
+            .fold(0.0, f64::max);
+        (
+            Plane {
+                motion: p.motion,
+                normal: local.normal,
+                offset: local.normal.dot(poly[0]),
+            },
+            size,
+        )
+    }
+
+    /// Whether two planes are the same (normals within 1e-9, offsets within 1e-9 of `scale`).
+    #[must_use]
+    pub fn same(&self, o: &Plane, scale: f64) -> bool {
+        self.motion == o.motion
+            && (self.normal - o.normal).length() < 1e-9
+            && (self.offset - o.offset).abs() <= 1e-9 * scale.max(1e-300)
+    }
 }
 
 /// The members of a cluster that share one rigid motion.
@@ -146,6 +194,15 @@ impl Clusters {
                 );
             }
         }
+        let plane = {
+            let scale = (hi - lo).length();
+            let first = members.first().map(|&m| Plane::of_element(tr, h, m).0);
+            first.filter(|p0| {
+                members
+                    .iter()
+                    .all(|&m| Plane::of_element(tr, h, m).0.same(p0, scale))
+            })
+        };
         let mut c = Cluster {
             members,
             children: None,
@@ -156,6 +213,7 @@ impl Clusters {
             b_max: 0.0,
             rho_max,
             groups,
+            plane,
         };
         c.refresh(h);
         self.nodes.push(c);
@@ -343,4 +401,75 @@ fn octree_step(tr: &Transport, h: &Hierarchy, members: &[ElemId]) -> Vec<Vec<Ele
         idx[..half].iter().map(|&i| members[i]).collect(),
         idx[half..].iter().map(|&i| members[i]).collect(),
     ]
+}
+
+/// Deterministic importance picks: the items at the quantiles (q + ½)/n of the cumulative
+/// weights, n = min(k, number of items with weight > 0), each standing for W/n of the total W;
+/// an item picked several times is returned once with the sum of its shares. Items with a
+/// weight above W/n are always picked. Returns (index, share) in increasing index order, every
+/// item with its own weight when there are at most k of them, and nothing when W = 0.
+pub(crate) fn quantile_picks(weights: &[f64], k: usize) -> Vec<(usize, f64)> {
+    let total: f64 = weights.iter().sum();
+    let positive = weights.iter().filter(|w| **w > 0.0).count();
+    if total.is_nan() || total <= 0.0 || k == 0 {
+        return Vec::new();
+    }
+    if positive <= k {
+        return weights
+            .iter()
+            .enumerate()
+            .filter(|(_, w)| **w > 0.0)
+            .map(|(j, w)| (j, *w))
+            .collect();
+    }
+    let share = total / k as f64;
+    let mut out: Vec<(usize, f64)> = Vec::with_capacity(k);
+    let mut acc = 0.0;
+    let mut q = 0usize;
+    for (j, &w) in weights.iter().enumerate() {
+        acc += w;
+        while q < k && (q as f64 + 0.5) * share < acc {
+            match out.last_mut() {
+                Some((last, s)) if *last == j => *s += share,
+                _ => out.push((j, share)),
+            }
+            q += 1;
+        }
+    }
+    // Rounding can leave the last quantile unassigned: give it to the last positive item.
+    if q < k {
+        if let Some(j) = weights.iter().rposition(|w| *w > 0.0) {
+            match out.last_mut() {
+                Some((last, s)) if *last == j => *s += share * (k - q) as f64,
+                _ => out.push((j, share * (k - q) as f64)),
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::quantile_picks;
+
+    #[test]
+    fn quantile_picks_keep_the_total_and_every_heavy_item() {
+        // Few items: each with its own weight.
+        assert_eq!(
+            quantile_picks(&[0.0, 2.0, 0.0, 3.0], 4),
+            vec![(1, 2.0), (3, 3.0)]
+        );
+        // Many items: the shares sum to the total, and an item above total/k is picked.
+        let mut w: Vec<f64> = (0..100).map(|i| f64::from(i % 7)).collect();
+        w[42] = 500.0;
+        let total: f64 = w.iter().sum();
+        let picks = quantile_picks(&w, 8);
+        let sum: f64 = picks.iter().map(|p| p.1).sum();
+        assert!((sum - total).abs() < 1e-9 * total, "{sum} vs {total}");
+        assert!(picks
+            .iter()
+            .any(|p| p.0 == 42 && p.1 >= 500.0 - total / 8.0));
+        assert!(picks.windows(2).all(|p| p[0].0 < p[1].0));
+        assert!(quantile_picks(&[0.0; 5], 3).is_empty());
+    }
 }

@@ -1,0 +1,152 @@
+//! Clustering with error control (seed §3.3–3.5, notes/cluster-error.md): a clustered solve
+//! must converge to the unclustered one as ε shrinks, including where an emissive face sits
+//! close to a surface and a cluster link's approximation is far off what its size suggests.
+
+use sthr::scenes::{lamp_room, lamp_room_centre_radiance, ROOM_SIZE};
+use sthr::{solve, Progress, Settings, Solution};
+
+/// Radiance of the lamp room's floor (object 0) straight under the light's centre, as the solve
+/// outputs it there (final gather where the links were kept, else the leaf value).
+fn floor_centre(sol: &Solution) -> f64 {
+    let [w, d, _] = ROOM_SIZE;
+    let (nw, nd) = (21usize, 15usize);
+    let (i, j) = (
+        (0.5 * w / (w / nw as f64)) as usize,
+        (0.5 * d / (d / nd as f64)) as usize,
+    );
+    let face = j * nw + i;
+    sol.output_at(0, face, [0.5, 0.5], 0)[0]
+}
+
+/// Deliver 1 of the clustering issue: with only the area light on and every wall black but a
+/// ρ = 0.5 floor, the floor straight under the light carries direct light only, ρ·Lₑ·F with F
+/// the point-to-square form factor. With clustering on, at the default threshold, it must be
+/// within 1 % of that closed form (the leaf under the centre is 0.19 × 0.2 m; over it the
+/// closed form falls by 0.2 %, inside the 1 %).
+#[test]
+fn area_light_under_a_ceiling_is_right_with_clustering() {
+    let scene = lamp_room(1);
+    let exact = lamp_room_centre_radiance();
+    let settings = Settings::default();
+    assert!(scene.face_count() > settings.clustering_min_faces);
+    let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+    let got = floor_centre(&sol);
+    assert!(
+        (got / exact - 1.0).abs() < 0.01,
+        "clustered: {got} against the closed form {exact} ({:+.2} %)",
+        100.0 * (got / exact - 1.0)
+    );
+}
+
+/// Largest |clustered − unclustered| over every corner and frame of the objects that do not
+/// emit, in units of the unclustered solve's ε·scale, and the relative L1 difference.
+fn compare(a: &Solution, b: &Solution, scene: &sthr::Scene, eps: f64) -> (f64, f64) {
+    let tol = eps * b.stats.radiance_scale;
+    let (mut worst, mut l1, mut norm) = (0.0f64, 0.0f64, 0.0f64);
+    for (i, o) in scene.objects.iter().enumerate() {
+        if o.emission.iter().any(|e| *e != [0.0; 3]) {
+            continue;
+        }
+        for (x, y) in a.corner_radiance(i).iter().zip(b.corner_radiance(i)) {
+            let d = (f64::from(*x) - f64::from(*y)).abs();
+            worst = worst.max(d / tol);
+            l1 += d;
+            norm += f64::from(*y).abs();
+        }
+    }
+    (worst, l1 / norm.max(1e-300))
+}
+
+/// Largest |clustered − unclustered| of an object's area mean (time mean over the frames), in
+/// units of ε·scale, over the objects that do not emit.
+fn object_means_apart(a: &Solution, b: &Solution, scene: &sthr::Scene, eps: f64) -> f64 {
+    let tol = eps * b.stats.radiance_scale;
+    let frames = b.frames().count;
+    let mut worst: f64 = 0.0;
+    for f in 0..frames {
+        let (ma, mb) = (a.object_means(f), b.object_means(f));
+        for (i, o) in scene.objects.iter().enumerate() {
+            if o.emission.iter().any(|e| *e != [0.0; 3]) {
+                continue;
+            }
+            for ch in 0..3 {
+                worst = worst.max((ma[i][ch] - mb[i][ch]).abs() / tol);
+            }
+        }
+    }
+    worst
+}
+
+fn run(scene: &sthr::Scene, eps: f64, clustering: bool) -> Solution {
+    let settings = Settings {
+        threshold: eps,
+        clustering,
+        clustering_min_faces: 0,
+        ..Settings::default()
+    };
+    solve(scene, &settings, &Progress::new()).expect("solve")
+}
+
+/// Deliver 3 of the clustering issue: clustered and unclustered solves agree within the
+/// threshold's error at every corner and frame (each is within ε·scale of the converged
+/// solution where its oracle holds, so they are within 2ε·scale of each other), and the
+/// clustered one comes closer as ε shrinks (the largest difference at ε = 0.025 below the one
+/// at ε = 0.1, in absolute terms). Cornell (clustering forced on its 18 faces), SPOTS with its
+/// walls cut 8 × 8 (408 faces, 8 frames) and the lamp room.
+#[test]
+fn clustered_agrees_with_unclustered_and_converges() {
+    let scenes = [
+        ("cornell", sthr::scenes::cornell(4)),
+        ("spots_fine", sthr::scenes::spots_subdivided(8, 8)),
+        ("lamp_room", lamp_room(1)),
+    ];
+    for (name, scene) in scenes {
+        let mut apart = Vec::new();
+        for eps in [0.1, 0.05, 0.025] {
+            let (c, u) = (run(&scene, eps, true), run(&scene, eps, false));
+            let (worst, l1) = compare(&c, &u, &scene, eps);
+            println!(
+                "{name} ε = {eps}: worst {worst:.2} ε·scale, relative L1 {:.2} %, links {} / {}",
+                100.0 * l1,
+                c.stats.links,
+                u.stats.links
+            );
+            assert!(
+                worst <= 2.0,
+                "{name} at ε = {eps}: clustered and unclustered {worst:.2} ε·scale apart"
+            );
+            apart.push(worst * eps);
+        }
+        assert!(
+            apart[2] < apart[0],
+            "{name}: the clustered solve did not come closer as ε shrank ({apart:?})"
+        );
+    }
+}
+
+/// The lit room (coarse: 0.5 m cells, 321 faces, 4 frames): every object's mean within ε·scale
+/// of the unclustered solve at each threshold, and the relative L1 difference over the corners
+/// falling as ε shrinks. (Corner by corner the two differ most where the pillar meets the
+/// ceiling: a cluster link hands a face one value over its whole area, lit and covered parts
+/// alike — the contact-edge leak, larger with clustering; up to 6 ε·scale at one ceiling
+/// corner.)
+#[test]
+fn lit_room_clustered_agrees_with_unclustered() {
+    let scene = sthr::scenes::lit_room(4, 0.5);
+    let mut l1s = Vec::new();
+    for eps in [0.1, 0.05, 0.025] {
+        let (c, u) = (run(&scene, eps, true), run(&scene, eps, false));
+        let means = object_means_apart(&c, &u, &scene, eps);
+        let (_, l1) = compare(&c, &u, &scene, eps);
+        println!(
+            "lit room ε = {eps}: object means {means:.2} ε·scale apart, relative L1 {:.2} %",
+            100.0 * l1
+        );
+        assert!(
+            means <= 1.0,
+            "ε = {eps}: object means {means:.2} ε·scale apart"
+        );
+        l1s.push(l1);
+    }
+    assert!(l1s[2] < l1s[0], "relative L1 did not fall: {l1s:?}");
+}
