@@ -41,6 +41,7 @@ pub mod scenes;
 pub mod settings;
 pub mod solve;
 pub mod stats;
+pub mod time_detail;
 pub mod transport;
 pub mod visibility;
 

@@ -56,13 +56,32 @@ pub fn decide(max_err: f64, err: &[f64], nc: usize, nt: usize, eps: f64) -> Verd
     }
 }
 
+/// The part of a link's errors `err[c·nt + m]` (nc control points × nt control times) that a
+/// split in time could remove: the largest departure, at any control point, of an error from
+/// that point's mean over the times, max_c max_m |e(x_c, τ_m) − ē(x_c)|.
+#[must_use]
+pub fn temporal_part(err: &[f64], nc: usize, nt: usize) -> f64 {
+    if nt <= 1 {
+        return 0.0;
+    }
+    (0..nc)
+        .map(|c| {
+            let row = &err[c * nt..(c + 1) * nt];
+            let mean = row.iter().sum::<f64>() / nt as f64;
+            row.iter().map(|e| (e - mean).abs()).fold(0.0, f64::max)
+        })
+        .fold(0.0, f64::max)
+}
+
 /// Errors of an element-to-element link from its cached control form factors.
 ///
 /// `s_recv` holds the normalised positions of the control times in the receiver's interval and
 /// `emit_at` the emitter's radiance at those times, taken from the finest levels of its subtree
 /// (so the error sees variation that the emitter's own coefficients average out).
 /// `control[c * nf + m]` holds F(x_c, τ_m) (nf = 1 when the kernel is constant in time).
-/// Returns ‖e‖∞ (largest channel) and the channel-summed signed errors.
+/// `pred_extra[m]`, when given, is what the link delivers at τ_m beyond λ (its time-detail
+/// deposit on the receiver's time leaf, `crate::time_detail`). Returns ‖e‖∞ (largest channel)
+/// and the channel-summed signed errors.
 #[must_use]
 pub fn element_errors(
     matrix: &Mat,
@@ -73,6 +92,7 @@ pub fn element_errors(
     control: &[f32],
     nc: usize,
     s_recv: &[f64],
+    pred_extra: &[[f64; 3]],
 ) -> (f64, Vec<f64>) {
     let nt = s_recv.len();
     let nf = control.len().checked_div(nc).unwrap_or(1).max(1);
@@ -88,6 +108,9 @@ pub fn element_errors(
         let mut pred = [0.0; 3];
         for ch in 0..3 {
             pred[ch] = (0..order).map(|i| lambda[ch][i] * phi(i, s_recv[m])).sum();
+            if let Some(x) = pred_extra.get(m) {
+                pred[ch] += x[ch];
+            }
         }
         for c in 0..nc {
             let f = f64::from(control[c * nf + m.min(nf - 1)]);

@@ -41,6 +41,9 @@ pub struct GatherLink {
     pub source: crate::solve::Source,
     /// Gathered value over the receiver.
     pub value: Rgb,
+    /// An element link's mean factor ḡ = I_kl[0][0], for its time-detail deposit
+    /// (`crate::time_detail`); 0 for a light.
+    pub g: f64,
 }
 
 /// Per-object output.
@@ -95,8 +98,19 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
             .iter()
             .take_while(|g| g.receiver == id)
         {
+            // What the link put in the leaf beyond its value pushed down: its time detail.
+            let mut detail = [0.0; 3];
             let point = match g.source {
                 crate::solve::Source::Element(e) => {
+                    detail = crate::time_detail::deposit_at(
+                        h,
+                        id,
+                        e,
+                        g.g,
+                        t,
+                        tr.clock.duration,
+                        h.get(leaf).interval,
+                    );
                     if inside(h.get(e).interval) {
                         tr.point_from_subtree(h, patch, x, n, e, t, &*vis, tol, rho_max)
                     } else {
@@ -111,7 +125,7 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
                 let mean: f64 = (0..tr.order)
                     .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
                     .sum();
-                b[ch] += rho[ch] * (point[ch] - mean);
+                b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
             }
         }
         let parent = h.get(id).parent;

@@ -123,10 +123,25 @@ struct Solver<'a> {
     stats: Stats,
     scale: f64,
     eps: f64,
+    /// The brightness profile s(f) per frame (empty when the emitted light is constant):
+    /// errors at time τ are divided by it ([`Self::weigh_in_time`]).
+    brightness: Vec<f64>,
     min_area: f64,
     rho: Vec<[f64; 3]>,
     link_mem: usize,
     clusters: Clusters,
+}
+
+/// Linear interpolation of per-frame values at fractional frame `u` (clamped to the ends).
+fn lerp_profile(v: &[f64], u: f64) -> f64 {
+    let n = v.len();
+    if n == 1 {
+        return v[0];
+    }
+    let u = u.clamp(0.0, (n - 1) as f64);
+    let i = (u.floor() as usize).min(n - 2);
+    let s = u - i as f64;
+    v[i] + s * (v[i + 1] - v[i])
 }
 
 /// Solve a scene: space-time hierarchical radiosity, or the frame-by-frame baseline, as the
@@ -303,6 +318,7 @@ fn solve_clock(
         stats: Stats::default(),
         scale: 0.0,
         eps: 0.0,
+        brightness: Vec::new(),
         min_area: settings.min_area_fraction * total_area,
         rho,
         link_mem: 0,
@@ -349,6 +365,7 @@ impl Solver<'_> {
             return Ok(());
         }
         self.eps = self.settings.threshold * self.scale;
+        self.brightness = self.brightness_profile();
         let rho_max = self
             .rho
             .iter()
@@ -590,6 +607,107 @@ impl Solver<'_> {
         Ok(())
     }
 
+    /// What ε means over time (notes/time-resolution.md): the threshold is relative to the
+    /// radiance scale, the brightest first-bounce radiance averaged over the animation, and at
+    /// time τ also to how bright the scene is then,
+    ///
+    /// ε(τ) = ε · scale · clamp(P(τ) / P̄, 0.1, 1),
+    ///
+    /// P(τ) the light the scene emits at τ ([`Transport::emitted_power_at`]) and P̄ its mean over
+    /// the frames. A frame at a tenth of the mean brightness is held to a tenth of the absolute
+    /// error, as a frame-by-frame solve of that frame would be (its own scale is that much
+    /// smaller); the floor keeps a light that switches off from refining the dark frames
+    /// without end, and the cap keeps bright frames at the mean's error. One profile for the
+    /// whole scene: a dim receiver of a ramping light beside a constant one gets the mixture's
+    /// profile. Empty (ε(τ) = ε·scale exactly) when P is the same at every frame.
+    fn brightness_profile(&self) -> Vec<f64> {
+        let clock = &self.tr.clock;
+        if clock.fixed.is_some() {
+            return Vec::new();
+        }
+        let frames = (clock.duration * clock.fps).round().max(1.0) as usize;
+        let areas: Vec<f64> = (0..self.tr.patches.len())
+            .map(|p| {
+                self.tr.region_area(
+                    p as u32,
+                    &crate::geometry::Region::whole(self.tr.patches[p].n as usize),
+                    Interval::ROOT,
+                )
+            })
+            .collect();
+        let power: Vec<f64> = (0..frames)
+            .map(|f| self.tr.emitted_power_at(f as f64 / clock.fps, &areas))
+            .collect();
+        if power.windows(2).all(|w| w[0] == w[1]) {
+            return Vec::new();
+        }
+        let mean = power.iter().sum::<f64>() / frames as f64;
+        if mean <= 0.0 {
+            return Vec::new();
+        }
+        power.iter().map(|p| (p / mean).clamp(0.1, 1.0)).collect()
+    }
+
+    /// The brightness profile at time t, s(t) (linear between frames; 1 when the emitted
+    /// light is constant): errors at t are divided by it ([`Self::brightness_profile`]).
+    fn brightness_at(&self, t: f64) -> f64 {
+        if self.brightness.is_empty() {
+            return 1.0;
+        }
+        lerp_profile(&self.brightness, t * self.tr.clock.fps)
+    }
+
+    /// ε·scale times the mean of the brightness profile over `iv`: the threshold of a cluster
+    /// link, whose control errors are not weighted per time. Exactly ε·scale when the
+    /// emitted light is constant.
+    fn eps_mean_over(&self, iv: Interval) -> f64 {
+        if self.brightness.is_empty() {
+            return self.eps;
+        }
+        let clock = &self.tr.clock;
+        let times = clock.control_times(iv);
+        let mean = times.iter().map(|&t| self.brightness_at(t)).sum::<f64>() / times.len() as f64;
+        self.eps * mean
+    }
+
+    /// Errors `errs[c·nt + m]` at control times `times` divided by the brightness profile at
+    /// each time, and the factor by which that raised their largest magnitude (applied to a
+    /// link's ‖e‖∞, whose channels the channel-summed errors do not separate). Unchanged, with
+    /// factor 1, when the emitted light is constant.
+    fn weigh_in_time(&self, errs: &mut [f64], nt: usize, times: &[f64]) -> f64 {
+        if self.brightness.is_empty() || nt == 0 || times.len() != nt {
+            return 1.0;
+        }
+        let w: Vec<f64> = times.iter().map(|&t| 1.0 / self.brightness_at(t)).collect();
+        let before = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+        for (i, e) in errs.iter_mut().enumerate() {
+            *e *= w[i % nt];
+        }
+        let after = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
+        if before > 0.0 {
+            after / before
+        } else {
+            w.iter().copied().fold(1.0, f64::max)
+        }
+    }
+
+    /// Whether surface links deliver time detail ([`crate::time_detail`]), with the
+    /// per-receiver temporal budget ([`Self::refine_receiver_time`]) and the time fallback of
+    /// light links at the area floor: when the light the scene emits changes over the clip
+    /// (a non-empty brightness profile). Lights that move at constant power do not engage
+    /// them yet: on SPOTS (100 frames) they took the solve from 2.8 s to 27 s
+    /// (docs/algorithm.md, "Time detail").
+    fn time_detail(&self) -> bool {
+        !self.brightness.is_empty() && self.eps > 0.0 && self.tr.clock.fixed.is_none()
+    }
+
+    /// Whether receiver `k` can be refined in space no further: a leaf whose quarter would be
+    /// under the area floor.
+    fn stuck_in_space(&self, k: ElemId) -> bool {
+        let el = self.h.get(k);
+        el.children == Children::None && el.area / 4.0 < self.min_area
+    }
+
     /// The oracle's verdict on a link with the current radiance. `share` is the link's part of
     /// what its receiver gathers (time mean, channel sum; 1 when unknown): the part of ε its
     /// emitter-spread bias may use.
@@ -601,8 +719,11 @@ impl Solver<'_> {
 
     /// [`Self::verdict`]; `judged` receives a cluster link's fresh control errors.
     fn verdict_with(&self, l: &Link, share: f64, judged: &mut Option<[f32; 3]>) -> Verdict {
+        let eps = self.eps;
         if let Source::Element(e) = l.source {
             if is_cluster(e) || is_cluster(l.receiver) {
+                // What ε means over time, for a cluster link: the profile's mean over it.
+                let eps = self.eps_mean_over(l.interval);
                 // Cluster links: bound ρ_max · B_max · g_max against ε (cluster module docs).
                 let rho = if is_cluster(l.receiver) {
                     self.clusters.get(l.receiver).rho_max
@@ -621,7 +742,7 @@ impl Solver<'_> {
                 // up over a receiver's links, so it is charged 1/share times (see below).
                 let share = share.clamp(1e-6, 1.0);
                 let err = rho * b * l.light_err;
-                if !(err > self.eps * share || (err.is_nan() && b > 0.0)) {
+                if !(err > eps * share || (err.is_nan() && b > 0.0)) {
                     return Verdict::Keep;
                 }
                 // Large enough to matter: judge the approximation itself where the cluster
@@ -629,7 +750,7 @@ impl Solver<'_> {
                 // `cluster::control`), by what it delivers at control points and times against
                 // the members' own transfers.
                 let near = l.cluster_flags & CLUSTER_NEAR != 0 || l.receiver == e;
-                if near && err <= self.eps {
+                if near && err <= eps {
                     // Near ends (the boxes closer than the emitter's radius): the bound is
                     // g_box, loose by construction; charged per link (charged 1/share times it
                     // refined every near link of ROBOTS: 8 frames, 132 k → 666 k links).
@@ -638,7 +759,7 @@ impl Solver<'_> {
                 if !near {
                     if l.cluster_flags & CLUSTER_JUDGED != 0 && l.judged[2] > 0.0 {
                         let [dev, mean, _] = l.judged.map(f64::from);
-                        if b * (dev + mean) <= self.eps {
+                        if b * (dev + mean) <= eps {
                             return Verdict::Keep;
                         }
                     }
@@ -671,7 +792,7 @@ impl Solver<'_> {
                     // needed, `refine_cluster`). A cluster's members take the link's light on
                     // their bases over the whole animation, so there the link is split in space
                     // until its receivers are faces.
-                    let v = match decide(charged, &e.errors, e.points, e.times, self.eps) {
+                    let v = match decide(charged, &e.errors, e.points, e.times, eps) {
                         Verdict::Time
                             if !self.tr.can_split_time(l.interval) || is_cluster(l.receiver) =>
                         {
@@ -694,7 +815,7 @@ impl Solver<'_> {
                 // whenever one half's bound is below half the whole's did no better: SHELF over
                 // 20 frames 48.6–58.5 CPU s against 54.2, ROBOTS over 40 frames 267 against 266.)
                 let low = f64::from(l.halves[0].min(l.halves[1]));
-                return if self.tr.can_split_time(l.interval) && rho * b * low <= self.eps {
+                return if self.tr.can_split_time(l.interval) && rho * b * low <= eps {
                     Verdict::Time
                 } else {
                     Verdict::Space
@@ -704,13 +825,33 @@ impl Solver<'_> {
         let ek = self.h.get(l.receiver);
         let rho = self.rho[ek.patch as usize];
         let order = self.h.order;
-        let eps = self.eps;
         match l.source {
             Source::Light(_) => {
                 let nt = usize::from(l.n_times);
-                let errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
+                let mut errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
-                decide(l.light_err, &errs, nc, nt, eps)
+                let times = if nt > 1 {
+                    self.tr.clock.control_times(ek.interval)
+                } else {
+                    vec![self.tr.clock.mid(ek.interval)]
+                };
+                let light_err = l.light_err * self.weigh_in_time(&mut errs, nt, &times);
+                match decide(light_err, &errs, nc, nt, eps) {
+                    Verdict::Space if self.time_detail() && self.stuck_in_space(l.receiver) => {
+                        // At the area floor a space split is not possible, and the link would
+                        // keep its whole interval: halve it in time where the error's part
+                        // that varies in time alone exceeds ε (a light ramping under a shadow
+                        // edge), a bounded fallback (oracle::temporal_part).
+                        if self.tr.can_split_time(l.interval)
+                            && crate::oracle::temporal_part(&errs, nc, nt) > eps
+                        {
+                            Verdict::Time
+                        } else {
+                            Verdict::Keep
+                        }
+                    }
+                    v => v,
+                }
             }
             Source::Element(e) => {
                 let el = self.h.get(e);
@@ -720,9 +861,31 @@ impl Solver<'_> {
                 let emit_at: Vec<[f64; 3]> =
                     times.iter().map(|t| self.fine_value(e, *t, 3)).collect();
                 let nc = self.tr.control_points(&ek.region).len();
-                let (max_err, errs) = element_errors(
-                    &l.coef, &el.b, &emit_at, rho, order, &l.control, nc, &s_recv,
+                let extra: Vec<[f64; 3]> = if self.time_detail()
+                    && crate::time_detail::has_detail(&self.h, l.receiver, e)
+                {
+                    let leaves = crate::time_detail::time_leaves(&self.h, l.receiver);
+                    times
+                        .iter()
+                        .map(|&t| {
+                            crate::time_detail::deposit_mean_at(
+                                &self.h,
+                                l.receiver,
+                                e,
+                                l.coef[0][0],
+                                t,
+                                clock.duration,
+                                &leaves,
+                            )
+                        })
+                        .collect()
+                } else {
+                    Vec::new()
+                };
+                let (max_err, mut errs) = element_errors(
+                    &l.coef, &el.b, &emit_at, rho, order, &l.control, nc, &s_recv, &extra,
                 );
+                let max_err = max_err * self.weigh_in_time(&mut errs, times.len(), &times);
                 // The direct value uses the emitter's mean radiance; where the emitter is already
                 // subdivided, its children's spread bounds the error of that mean. Unlike the
                 // variation over the receiver, that error is a bias with one sign for all of a
@@ -890,7 +1053,127 @@ impl Solver<'_> {
             self.link_mem = self.links.iter().map(link_bytes).sum();
             pending = (start..self.links.len()).collect();
         }
+        if self.refine_receiver_time() {
+            changed = true;
+        }
         Ok(changed)
+    }
+
+    /// The temporal error budget of each receiver (notes/time-resolution.md): a receiver's
+    /// element links deliver their emitters' time detail at the resolution of its time leaves
+    /// ([`crate::time_detail`]); what a time leaf n cannot hold is, at control times τ in T_n,
+    ///
+    /// e_n(τ) = ρ Σ_links ḡ_l (B_l(τ) − E_l(T_n)(τ))
+    ///
+    /// (B_l(τ) from the finest levels of the emitter's subtree). These errors share a sign
+    /// across the receiver's links (a ramping light brightens every emitter at once), so they
+    /// are summed per receiver rather than charged link by link, and a time leaf whose
+    /// ‖e_n‖∞ exceeds ε is halved, until none does or the time floor is reached. Returns
+    /// whether a leaf was split. Links are not changed; only where their light lands.
+    fn refine_receiver_time(&mut self) -> bool {
+        if !self.time_detail() {
+            return false;
+        }
+        // Whether each element's subtree is split in time (children come after their
+        // parents, so one pass from the end fills it).
+        let mut timed = vec![false; self.h.elements.len()];
+        for i in (0..self.h.elements.len()).rev() {
+            timed[i] = match self.h.elements[i].children {
+                Children::Time(_) => true,
+                Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
+                Children::None => false,
+            };
+        }
+        let mut by_recv: std::collections::BTreeMap<ElemId, Vec<(ElemId, f64)>> =
+            std::collections::BTreeMap::new();
+        for l in &self.links {
+            if let Source::Element(e) = l.source {
+                if is_cluster(e) || is_cluster(l.receiver) || l.coef[0][0] == 0.0 {
+                    continue;
+                }
+                let (tk, tl) = (self.h.get(l.receiver).interval, self.h.get(e).interval);
+                if tk.within(tl) && timed[e as usize] {
+                    by_recv
+                        .entry(l.receiver)
+                        .or_default()
+                        .push((e, l.coef[0][0]));
+                }
+            }
+        }
+        if by_recv.is_empty() {
+            return false;
+        }
+        let receivers: Vec<(ElemId, Vec<(ElemId, f64)>)> = by_recv.into_iter().collect();
+        let mut changed = false;
+        loop {
+            let this = &*self;
+            let mut split: Vec<ElemId> = receivers
+                .par_iter()
+                .with_min_len(8)
+                .flat_map_iter(|(k, links)| {
+                    crate::time_detail::time_leaves(&this.h, *k)
+                        .into_iter()
+                        .filter(|&n| {
+                            this.tr.can_split_time(this.h.get(n).interval)
+                                && this.leaf_time_error(n, links) > this.eps
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            // A time leaf split in space (none of its descendants split in time) is halved
+            // by halving each of its leaves; receivers nested in time share leaves.
+            let mut leaves = Vec::new();
+            for n in split.drain(..) {
+                let mut stack = vec![n];
+                while let Some(x) = stack.pop() {
+                    match self.h.get(x).children {
+                        Children::None => leaves.push(x),
+                        Children::Space(ids) => stack.extend(ids),
+                        Children::Time(_) => {}
+                    }
+                }
+            }
+            leaves.sort_unstable();
+            leaves.dedup();
+            if leaves.is_empty() {
+                break;
+            }
+            for n in leaves {
+                self.split_time(n);
+                changed = true;
+            }
+        }
+        changed
+    }
+
+    /// ‖e_n‖∞ of [`Self::refine_receiver_time`] for time leaf `n` of a receiver with element
+    /// links `links` (emitter, mean factor ḡ).
+    fn leaf_time_error(&self, n: ElemId, links: &[(ElemId, f64)]) -> f64 {
+        let el = self.h.get(n);
+        let rho = self.rho[el.patch as usize];
+        let clock = &self.tr.clock;
+        let over: Vec<Rgb> = links
+            .iter()
+            .map(|&(l, _)| crate::time_detail::emitter_over(&self.h, l, el.interval))
+            .collect();
+        let mut worst: f64 = 0.0;
+        for tau in clock.control_times(el.interval) {
+            let s = clock.s(el.interval, tau);
+            let mut e = [0.0; 3];
+            for (&(l, g), ov) in links.iter().zip(&over) {
+                // Read as deep as the deposits read (else detail they never deliver keeps
+                // the leaf splitting down to the time floor).
+                let fine = self.fine_value(l, tau, crate::time_detail::SPACE_DEPTH);
+                for ch in 0..3 {
+                    e[ch] += g * (fine[ch] - crate::basis::eval(&ov[ch], self.h.order, s));
+                }
+            }
+            let w = 1.0 / self.brightness_at(tau);
+            for ch in 0..3 {
+                worst = worst.max(w * (rho[ch] * e[ch]).abs());
+            }
+        }
+        worst
     }
 
     /// Faces whose emission changes over time get their own time refinement: an element is
@@ -1155,15 +1438,20 @@ impl Solver<'_> {
         out
     }
 
-    /// Radiance of element `id` at time t from the finest levels of its subtree, down to `depth`
-    /// levels: time children by the child holding t, space children by their area-weighted mean.
+    /// Radiance of element `id` at time t from the finest levels of its subtree: time children
+    /// by the child holding t, space children by their area-weighted mean, down to `depth`
+    /// levels (space levels only, when time detail is on).
     fn fine_value(&self, id: ElemId, t: f64, depth: u32) -> [f64; 3] {
         let el = self.h.get(id);
         match el.children {
-            Children::Time(ids) if depth > 0 => self.fine_value(
+            // With time detail on (Self::time_detail), time splits do not count against the
+            // depth: an emitter split three times in space before its time splits looked
+            // constant in time (notes/time-resolution.md). Without, as before (SPOTS stays
+            // bit-identical; counting them not took it from 3.7 s to 4.6 s).
+            Children::Time(ids) if self.time_detail() || depth > 0 => self.fine_value(
                 ids[el.interval.child_of(t, self.tr.clock.duration)],
                 t,
-                depth - 1,
+                if self.time_detail() { depth } else { depth - 1 },
             ),
             Children::Space(ids) if depth > 0 => {
                 let mut out = [0.0; 3];
@@ -1405,6 +1693,37 @@ impl Solver<'_> {
                 }
             }
         }
+        // Time detail (crate::time_detail): each element link also deposits its emitter's
+        // detail over the time leaves of its receiver; computed in parallel, added in link
+        // order.
+        let this = &*self;
+        let time_detail = self.time_detail();
+        let detail: Vec<Vec<(ElemId, Rgb)>> = this
+            .links
+            .par_iter()
+            .with_min_len(64)
+            .map(|l| match l.source {
+                Source::Element(e)
+                    if !is_cluster(e)
+                        && !is_cluster(l.receiver)
+                        && time_detail
+                        && crate::time_detail::has_detail(&this.h, l.receiver, e) =>
+                {
+                    crate::time_detail::deposits(&this.h, l.receiver, e, l.coef[0][0])
+                }
+                _ => Vec::new(),
+            })
+            .collect();
+        for d in detail {
+            for (n, v) in d {
+                let g = &mut self.h.elements[n as usize].gathered;
+                for ch in 0..3 {
+                    for i in 0..order {
+                        g[ch][i] += v[ch][i];
+                    }
+                }
+            }
+        }
     }
 
     /// Step 4: push-pull every face's tree; returns the largest change of a radiance coefficient.
@@ -1450,6 +1769,10 @@ impl Solver<'_> {
                 receiver: l.receiver,
                 source: l.source,
                 value: self.link_value(l),
+                g: match l.source {
+                    Source::Element(_) => l.coef[0][0],
+                    Source::Light(_) => 0.0,
+                },
             })
             .collect();
         // Stable: links of one receiver keep their order, so sums are deterministic.

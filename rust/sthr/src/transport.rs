@@ -204,6 +204,21 @@ impl LightTrack {
         })
     }
 
+    /// A proxy of the light's emitted power at time t (channel mean), for the brightness
+    /// profile of [`Transport::emitted_power_at`]: 4π·I for a point or spot light,
+    /// E_sun·`sun_area` for a sun.
+    #[must_use]
+    pub fn power_at(&self, t: f64, fps: f64, sun_area: f64) -> f64 {
+        let Some(st) = self.state(t, fps) else {
+            return 0.0;
+        };
+        let mean = (st.rgb[0] + st.rgb[1] + st.rgb[2]) / 3.0;
+        match self.kind {
+            LightKind::Sun => mean * sun_area,
+            _ => mean * 4.0 * std::f64::consts::PI,
+        }
+    }
+
     /// Irradiance over π (the radiosity-kernel "gathered" value, per channel) at x with normal n,
     /// without visibility, and the point a shadow ray must reach, for the light in state `st`.
     ///
@@ -817,6 +832,29 @@ impl Transport {
         let scale = &self.objects[p.object as usize].emission_scale;
         let k = lerp_track(scale, t, self.clock.fps, |a, b, s| a + s * (b - a)).unwrap_or(1.0);
         p.emission.map(|v| v * k)
+    }
+
+    /// A proxy of all the light the scene emits at time t (channel means, W up to a common
+    /// factor): the lights' [`LightTrack::power_at`] plus π·Lₑ·A of every emissive patch with
+    /// area `areas[patch]`. A sun's power is counted over a quarter of the scene's area (the
+    /// cross-section of a convex scene). What ε means over time is relative to this
+    /// (`solve`'s brightness profile).
+    #[must_use]
+    pub fn emitted_power_at(&self, t: f64, areas: &[f64]) -> f64 {
+        let total: f64 = areas.iter().sum();
+        let lights: f64 = self
+            .lights
+            .iter()
+            .map(|l| l.power_at(t, self.clock.fps, 0.25 * total))
+            .sum();
+        let emitters: f64 = (0..self.patches.len())
+            .filter(|&p| self.patches[p].emission.iter().any(|v| *v != 0.0))
+            .map(|p| {
+                let e = self.emission_at(p as u32, t);
+                std::f64::consts::PI * (e[0] + e[1] + e[2]) / 3.0 * areas[p]
+            })
+            .sum();
+        lights + emitters
     }
 
     /// Swept world box of an element over an interval.
@@ -1717,7 +1755,14 @@ impl Transport {
             }
             let vis = self.snapshot(t, occluders);
             let mut n_cast = 0;
-            for (x, w) in self.receiver_points(&f, &ek.region, f64::INFINITY, false) {
+            // A point or spot light's irradiance varies over the receiver on the scale of its
+            // distance to the receiver's plane: cells no larger than twice that distance (a
+            // light 0.1 m under a ceiling put one 3×3 Gauss rule's centre node right under it,
+            // and the ceiling's mean came out 4× too bright, and with it the radiance scale).
+            let dist = st
+                .position
+                .map_or(f64::INFINITY, |q| f.normal.dot(q - poly[0]).abs());
+            for (x, w) in self.receiver_points(&f, &ek.region, dist, false) {
                 let v = self.light_with(
                     li,
                     &st,
