@@ -23,6 +23,7 @@ from typing import Any
 
 import bpy
 
+from .blender import compat
 from .core.lightmap import LightmapSettings, header_for
 from .core.scene import ExportedScene, ExportError, build_solver_scene
 from .core.settings import BakeSettings
@@ -371,7 +372,7 @@ class STHR_OT_export_usd(bpy.types.Operator):
     bl_options = {"REGISTER"}
 
     filepath: bpy.props.StringProperty(  # type: ignore[valid-type]
-        name="File", subtype="FILE_PATH", default="", options={"PATH_SUPPORTS_BLEND_RELATIVE"}
+        name="File", subtype="FILE_PATH", default="", options=compat.path_options()
     )
 
     @classmethod

@@ -12,6 +12,9 @@ Usage::
 
     .venv/bin/python examples/blender/spots.py --out DIR [--frames N] [--divisions D]
         [--quality PREVIEW|DEFAULT|PRODUCTION] [--basis HAAR|M2|M3] [--threads T]
+
+It runs in every Blender the add-on supports (bpy 4.2 LTS, 4.5 LTS and 5.0): what differs
+between them goes through the add-on's ``space_time_radiosity.blender.compat``.
 """
 
 from __future__ import annotations
@@ -50,6 +53,14 @@ def main(argv: list[str] | None = None) -> int:
     import space_time_radiosity  # noqa: PLC0415
 
     space_time_radiosity.register()
+    try:
+        return bake_and_render(bpy, args)
+    finally:
+        # bpy 4.2 crashes and 4.5 hangs when Python exits with the add-on still registered.
+        space_time_radiosity.unregister()
+
+
+def bake_and_render(bpy, args: argparse.Namespace) -> int:
     from space_time_radiosity import operators  # noqa: PLC0415
 
     t0 = time.perf_counter()
@@ -108,8 +119,10 @@ ROOM = (5.0, 5.0, 3.0)  # x, y, z extent; floor at z = 0
 
 
 def material(bpy, name: str, rgb: tuple[float, float, float]):
+    from space_time_radiosity.blender import compat  # noqa: PLC0415  (the add-on is on sys.path by now)
+
     mat = bpy.data.materials.new(name)
-    nt = mat.node_tree
+    nt = compat.node_tree(mat)  # 4.2 and 4.5 create materials without a node tree
     bsdf = nt.nodes.get("Principled BSDF") or nt.nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Base Color"].default_value = (*rgb, 1.0)
     bsdf.inputs["Specular IOR Level"].default_value = 0.0
@@ -207,11 +220,11 @@ def build_scene(bpy, frames: int, divisions: int) -> None:
 
 
 def _linear(ob) -> None:
-    from bpy_extras import anim_utils  # noqa: PLC0415
+    # Layered Actions (channelbags) exist from 4.4 and Action.fcurves is gone in 5.0: the
+    # add-on's compat module finds the F-curves in either.
+    from space_time_radiosity.blender import compat  # noqa: PLC0415
 
-    ad = ob.animation_data
-    cb = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
-    for fc in cb.fcurves:
+    for fc in compat.action_fcurves(ob.animation_data):
         for kp in fc.keyframe_points:
             kp.interpolation = "LINEAR"
 
