@@ -209,6 +209,25 @@ pub(crate) fn to_pyerr(py: Python<'_>, e: &sthr::Error) -> PyErr {
             msg,
             &[kind("InvalidLight"), ("light", obj(py, light.as_str()))],
         ),
+        E::InvalidFileName { object, .. } => raise_with(
+            py,
+            &t.invalid_scene,
+            msg,
+            &[
+                kind("InvalidFileName"),
+                ("object", obj(py, object.as_str())),
+            ],
+        ),
+        E::FileNameClash { first, second, .. } => raise_with(
+            py,
+            &t.invalid_scene,
+            msg,
+            &[
+                kind("FileNameClash"),
+                ("object", obj(py, second.as_str())),
+                ("other", obj(py, first.as_str())),
+            ],
+        ),
         E::Parse(_) => raise_with(py, &t.invalid_scene, msg, &[kind("Parse")]),
         E::InvalidSettings { name, .. } => raise_with(
             py,

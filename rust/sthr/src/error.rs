@@ -132,6 +132,28 @@ pub enum Error {
         limit: String,
     },
 
+    /// An object whose name cannot name its lightmap files on every system (a Windows device
+    /// name such as `CON`, a character or ending Windows refuses).
+    #[error("object '{object}': {reason}")]
+    InvalidFileName {
+        /// Object name.
+        object: String,
+        /// What is wrong, and what to do.
+        reason: String,
+    },
+
+    /// Two objects whose lightmap files would be the same files on a case-insensitive file
+    /// system (Windows, macOS), or on any.
+    #[error("objects '{first}' and '{second}' would write the same lightmap files ('{stem}.####.exr'); rename one")]
+    FileNameClash {
+        /// The object met first.
+        first: String,
+        /// The object that clashes with it.
+        second: String,
+        /// The first one's file-name stem.
+        stem: String,
+    },
+
     /// The solve was cancelled by the caller.
     #[error("cancelled")]
     Cancelled,

@@ -569,11 +569,57 @@ fn exr_text(s: &str) -> Text {
 /// Longest file-name stem kept from an object name.
 const MAX_STEM: usize = 120;
 
+/// File names Windows reserves for devices, whatever the extension (`con.exr` too). They are
+/// refused on every system, so that a bake folder made on one opens on every other; the
+/// add-on refuses the same (`blender/lightmaps.py`, `WINDOWS_RESERVED`).
+const WINDOWS_RESERVED: [&str; 24] = [
+    "CON", "PRN", "AUX", "NUL", "COM0", "COM1", "COM2", "COM3", "COM4", "COM5", "COM6", "COM7",
+    "COM8", "COM9", "LPT0", "LPT1", "LPT2", "LPT3", "LPT4", "LPT5", "LPT6", "LPT7", "LPT8", "LPT9",
+];
+
+/// Why `file`, the lightmap file of stem `stem`, cannot be a file name on Windows, or `None`
+/// if it can: a reserved device name (the part before the first dot, any case, as in
+/// `con.exr`), a character of `<>:"/\|?*` or a control character, a trailing dot or space.
+fn windows_problem(stem: &str, file: &str) -> Option<String> {
+    if let Some(c) = file
+        .chars()
+        .find(|&c| c.is_control() || "<>:\"/\\|?*".contains(c))
+    {
+        return Some(format!(
+            "'{}' contains {c:?}, which Windows does not allow in file names; rename the object",
+            file.escape_debug()
+        ));
+    }
+    if file.ends_with(['.', ' ']) {
+        return Some(format!(
+            "'{file}' ends in a dot or a space, which Windows does not allow; rename the object"
+        ));
+    }
+    let device = file.split('.').next().unwrap_or(file).trim_end_matches(' ');
+    if WINDOWS_RESERVED
+        .iter()
+        .any(|r| r.eq_ignore_ascii_case(device))
+    {
+        return Some(format!(
+            "'{stem}.####.exr' is a device name on Windows; rename the object"
+        ));
+    }
+    None
+}
+
+/// File-name stem of an object's lightmaps: [`safe_name`], at most 120 characters.
+fn stem(object: &str) -> String {
+    safe_name(object).chars().take(MAX_STEM).collect()
+}
+
 /// File name of an object's lightmap at Blender frame number `frame`:
 /// `<safe object name>.<frame:04>.exr` (see [`safe_name`]; at most 120 characters of stem).
+/// Characters other than ASCII letters, digits, `-`, `_` and `.` become `_`; a name that would
+/// still be unusable on Windows (a device name such as `CON` or `con.exr`) is refused.
 ///
 /// # Errors
-/// [`Error::InvalidSettings`] for a negative frame number (image sequences cannot name it).
+/// [`Error::InvalidSettings`] for a negative frame number (image sequences cannot name it);
+/// [`Error::InvalidFileName`], naming the object, for a name Windows cannot hold.
 pub fn file_name(object: &str, frame: i64) -> Result<String> {
     if frame < 0 {
         return Err(invalid(
@@ -582,8 +628,44 @@ pub fn file_name(object: &str, frame: i64) -> Result<String> {
             "lightmap sequences need frame numbers ≥ 0",
         ));
     }
-    let stem: String = safe_name(object).chars().take(MAX_STEM).collect();
-    Ok(format!("{stem}.{frame:04}.exr"))
+    let stem = stem(object);
+    let file = format!("{stem}.{frame:04}.exr");
+    match windows_problem(&stem, &file) {
+        Some(reason) => Err(Error::InvalidFileName {
+            object: object.to_string(),
+            reason,
+        }),
+        None => Ok(file),
+    }
+}
+
+/// Check that the lightmap files of `objects` can be written on every system: each name
+/// passes [`file_name`], and no two give file names that differ only in case (one file on
+/// Windows' and macOS' file systems: `Box` and `box`) or not at all (`a b` and `a_b`).
+/// The add-on checks the same before a bake (`blender/lightmaps.py`, `_check_names`).
+///
+/// # Errors
+/// [`Error::InvalidFileName`]; [`Error::FileNameClash`] naming both objects.
+pub fn check_file_names<'a>(objects: impl IntoIterator<Item = &'a str>) -> Result<()> {
+    let mut seen: std::collections::HashMap<String, &str> = std::collections::HashMap::new();
+    for object in objects {
+        file_name(object, 0)?;
+        // Stems are ASCII (safe_name), so ASCII lower case is the file systems' case folding.
+        match seen.entry(stem(object).to_ascii_lowercase()) {
+            std::collections::hash_map::Entry::Occupied(first) => {
+                let first = *first.get();
+                return Err(Error::FileNameClash {
+                    first: first.to_string(),
+                    second: object.to_string(),
+                    stem: stem(object),
+                });
+            }
+            std::collections::hash_map::Entry::Vacant(slot) => {
+                slot.insert(object);
+            }
+        }
+    }
+    Ok(())
 }
 
 /// One EXR lightmap frame: half-float RGB, ZIP (16 scanlines), with the header attributes
@@ -695,11 +777,14 @@ pub struct SequenceOptions {
 /// The folder is created if needed. Returns the paths written, in frame order.
 ///
 /// No object name can leave `folder`: names go through [`safe_name`] (no separators, no
-/// leading dot), and the result is checked to be a plain file name.
+/// leading dot), and the result is checked to be a plain file name. The names of all the
+/// solution's objects are checked with [`check_file_names`] first, so that no object's files
+/// overwrite another's, on any system.
 ///
 /// # Errors
 /// [`Error::Io`]; [`Error::InvalidSettings`] for an out-of-range object or frame index or a
-/// negative frame number.
+/// negative frame number; [`Error::InvalidFileName`] or [`Error::FileNameClash`] (see
+/// [`check_file_names`]).
 pub fn write_sequence(
     solution: &Solution,
     object: usize,
@@ -718,6 +803,7 @@ pub fn write_sequence(
     if let Some(&bad) = indices.iter().find(|&&f| f >= frames.count) {
         return Err(invalid("frame index", bad, "out of range"));
     }
+    check_file_names((0..solution.object_count()).map(|o| solution.object_name(o)))?;
     let name = solution.object_name(object);
     let files: Vec<String> = indices
         .iter()
@@ -847,6 +933,103 @@ mod tests {
         assert!(file_name("x", -1).is_err());
         let long = "x".repeat(1000);
         assert!(file_name(&long, 1).expect("long").len() <= MAX_STEM + 9);
+    }
+
+    #[test]
+    fn windows_device_names_are_refused_with_the_object() {
+        for name in [
+            "CON",
+            "con",
+            "Prn",
+            "aux",
+            "NUL",
+            "COM1",
+            "com9",
+            "LPT1",
+            "lpt9",
+            "COM0",
+            "con.exr",
+            "nul.backup",
+            "Aux.001",
+        ] {
+            match file_name(name, 1) {
+                Err(Error::InvalidFileName { object, reason }) => {
+                    assert_eq!(object, name);
+                    assert!(reason.contains("device name on Windows"), "{reason}");
+                    let err = file_name(name, 1).expect_err("reserved").to_string();
+                    assert!(err.starts_with(&format!("object '{name}': ")), "{err}");
+                    assert!(err.contains(".####.exr' is a device name"), "{err}");
+                }
+                other => panic!("{name}: {other:?}"),
+            }
+        }
+        // Only the whole part before the first dot is a device name.
+        for name in ["CONSOLE", "com10", "LPT", "xcon", "con_1", "COM1_"] {
+            assert!(file_name(name, 1).is_ok(), "{name}");
+        }
+        // Characters Windows refuses become '_' before the check: "con " is "con_".
+        assert_eq!(file_name("con ", 2).expect("plain"), "con_.0002.exr");
+        assert_eq!(
+            file_name("a<b>c:d\"e/f\\g|h?i*j\u{1}", 3).expect("replaced"),
+            "a_b_c_d_e_f_g_h_i_j_.0003.exr"
+        );
+    }
+
+    #[test]
+    fn windows_problems_of_file_names() {
+        for (file, what) in [
+            ("a<b.exr", "contains '<'"),
+            ("a>b.exr", "contains '>'"),
+            ("a:b.exr", "contains ':'"),
+            ("a\"b.exr", "contains '\"'"),
+            ("a/b.exr", "contains '/'"),
+            ("a\\b.exr", "contains '\\\\'"),
+            ("a|b.exr", "contains '|'"),
+            ("a?b.exr", "contains '?'"),
+            ("a*b.exr", "contains '*'"),
+            ("a\u{7}b.exr", "contains '\\u{7}'"),
+            ("a\tb.exr", "contains '\\t'"),
+            ("ab.exr.", "ends in a dot"),
+            ("ab.exr ", "ends in a dot or a space"),
+            ("CON.0001.exr", "'CON.####.exr' is a device name"),
+            ("lpt3 .exr", "is a device name"),
+        ] {
+            let why = windows_problem("CON", file).unwrap_or_default();
+            assert!(why.contains(what), "{file:?}: {why}");
+        }
+        assert_eq!(windows_problem("Box", "Box.0001.exr"), None);
+    }
+
+    #[test]
+    fn names_that_differ_only_in_case_clash() {
+        assert!(check_file_names(["Box", "Floor", "box.001", "Room"]).is_ok());
+        let err = check_file_names(["Box", "Floor", "box"]).expect_err("clash");
+        assert_eq!(
+            err,
+            Error::FileNameClash {
+                first: "Box".into(),
+                second: "box".into(),
+                stem: "box".into(),
+            }
+        );
+        assert_eq!(
+            err.to_string(),
+            "objects 'Box' and 'box' would write the same lightmap files ('box.####.exr'); rename one"
+        );
+        // Names that sanitise to the same stem clash too, whatever the case.
+        assert!(matches!(
+            check_file_names(["a b", "A_B"]),
+            Err(Error::FileNameClash { ref first, ref second, .. }) if first == "a b" && second == "A_B"
+        ));
+        // Stems are cut at 120 characters: names that differ only after that clash.
+        let long = "x".repeat(MAX_STEM);
+        assert!(
+            check_file_names([format!("{long}1").as_str(), format!("{long}2").as_str()]).is_err()
+        );
+        assert!(matches!(
+            check_file_names(["Box", "nul"]),
+            Err(Error::InvalidFileName { ref object, .. }) if object == "nul"
+        ));
     }
 
     #[test]

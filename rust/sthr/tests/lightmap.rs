@@ -288,16 +288,21 @@ fn bilinear_filtering_never_reads_an_empty_texel() {
     assert!(lit > 1000, "the floor should be lit ({lit} lit samples)");
 }
 
-/// Texel density sets the resolution: 1 m² at 64 texels/m on a UV layout covering a quarter of
-/// the map needs √(64² / 0.25) = 128 texels a side; names cannot leave the folder.
-#[test]
-fn density_resolution_and_safe_paths() {
-    let mesh = quad_mesh([
+/// The unit square in the plane z = 0, one quad.
+fn unit_quad() -> Mesh {
+    quad_mesh([
         [0.0, 0.0, 0.0],
         [1.0, 0.0, 0.0],
         [1.0, 1.0, 0.0],
         [0.0, 1.0, 0.0],
-    ]);
+    ])
+}
+
+/// Texel density sets the resolution: 1 m² at 64 texels/m on a UV layout covering a quarter of
+/// the map needs √(64² / 0.25) = 128 texels a side; names cannot leave the folder.
+#[test]
+fn density_resolution_and_safe_paths() {
+    let mesh = unit_quad();
     let uvs = vec![[0.0, 0.0], [0.5, 0.0], [0.5, 0.5], [0.0, 0.5]];
     let n =
         lightmap::resolution_for_density("q", &mesh, &IDENTITY, &uvs, 64.0, 8, 4096).expect("res");
@@ -350,4 +355,45 @@ fn density_resolution_and_safe_paths() {
         .collect();
     assert_eq!(listing, vec![name]);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Objects whose lightmap files would be one file on Windows or macOS, or that Windows cannot
+/// name, are refused before anything is written, naming the objects.
+#[test]
+fn clashing_and_reserved_names_write_nothing() {
+    let mesh = unit_quad();
+    let uvs = vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
+    let plan = Plan::new("x", &mesh, &uvs, 8, 8, 0).expect("plan");
+    let dir = std::env::temp_dir().join(format!("sthr-lightmap-clash-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for (names, expected) in [
+        (
+            ["Box", "box"],
+            sthr::Error::FileNameClash {
+                first: "Box".into(),
+                second: "box".into(),
+                stem: "box".into(),
+            },
+        ),
+        (
+            ["Floor", "Con"],
+            sthr::Error::InvalidFileName {
+                object: "Con".into(),
+                reason: "'Con.####.exr' is a device name on Windows; rename the object".into(),
+            },
+        ),
+    ] {
+        let mut scene = Scene::new(1, 1, 24.0);
+        for name in names {
+            scene.add_object(name, mesh.clone(), [0.5; 3], [1.0; 3], vec![IDENTITY]);
+        }
+        let sol = run(&scene);
+        for object in 0..2 {
+            let err =
+                lightmap::write_sequence(&sol, object, &plan, &dir, &SequenceOptions::default())
+                    .expect_err("refused");
+            assert_eq!(err, expected);
+        }
+        assert!(!dir.exists(), "{names:?}: something was written");
+    }
 }
