@@ -92,6 +92,15 @@ def test_closure_and_inside_test():
     assert closure(v, s, bad).closed and not closure(v, s, bad).consistent
     inside = points_inside(v, s, i, np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5], [0.3, 0.9, 0.1]]))
     assert inside.tolist() == [True, False, True]
+    # The same cube with each face on its own four vertices (separate grids, as imported
+    # meshes often are) is closed once coincident vertices are welded; moved 1e-3 apart, not.
+    split_v = v[i]
+    split_i = np.arange(len(i), dtype=np.uint32)
+    c = closure(split_v, s, split_i)
+    assert c.closed and c.consistent and c.outward
+    apart = split_v.copy()
+    apart[:4] += 1e-3
+    assert not closure(apart, s, split_i).closed
 
 
 def test_choose_sides_lights_the_side_the_lamps_are_on():

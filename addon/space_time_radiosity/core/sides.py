@@ -80,12 +80,32 @@ def _triangles(face_sizes: np.ndarray, face_indices: np.ndarray) -> np.ndarray:
     return np.concatenate([first, second]).reshape(-1, 3)
 
 
+def _welded(vertices: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``idx`` with each vertex replaced by the first vertex at the same position (positions
+    rounded to 1e-7 of the mesh's bounding-box diagonal)."""
+    v = vertices.reshape(-1, 3)
+    if len(v) == 0:
+        return idx
+    size = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    if not np.isfinite(size) or size <= 0.0:
+        return idx
+    keys = np.round((v - v.min(axis=0)) / (1e-7 * size)).astype(np.int64)
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first[inverse.reshape(-1)][idx]
+
+
 def closure(vertices: np.ndarray, face_sizes: np.ndarray, face_indices: np.ndarray) -> Closure:
-    """Whether the mesh is closed and consistently oriented, and if so whether outward."""
+    """Whether the mesh is closed and consistently oriented, and if so whether outward.
+
+    Coincident vertices are welded first (within 1e-7 of the mesh's size): a box modelled as
+    six separate grids, as imported meshes often are, is closed where its sides meet, and
+    treated as open it was made two-sided, and its inner sides received the light that leaks
+    under it (the lit room's box 1.58× Cycles)."""
     sizes = np.asarray(face_sizes, dtype=np.int64)
     idx = np.asarray(face_indices, dtype=np.int64)
     if len(sizes) == 0:
         return Closure(False, False, False)
+    idx = _welded(np.asarray(vertices, dtype=np.float64), idx)
     starts = np.cumsum(sizes) - sizes
     offsets = np.arange(len(idx)) - np.repeat(starts, sizes)
     nxt = np.repeat(starts, sizes) + (offsets + 1) % np.repeat(sizes, sizes)
