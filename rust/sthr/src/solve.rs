@@ -670,12 +670,22 @@ impl Solver<'_> {
         self.eps * mean
     }
 
-    /// Errors `errs[c·nt + m]` at control times `times` divided by the brightness profile at
-    /// each time, and the factor by which that raised their largest magnitude (applied to a
-    /// link's ‖e‖∞, whose channels the channel-summed errors do not separate). Unchanged, with
-    /// factor 1, when the emitted light is constant.
-    fn weigh_in_time(&self, errs: &mut [f64], nt: usize, times: &[f64]) -> f64 {
-        if self.brightness.is_empty() || nt == 0 || times.len() != nt {
+    /// Errors `errs[c·nt + m]` at the nt control times of a link over `iv` (its interval's
+    /// control times, or its middle when nt = 1) divided by the brightness profile at each
+    /// time, and the factor by which that raised their largest magnitude (applied to a link's
+    /// ‖e‖∞, whose channels the channel-summed errors do not separate). Unchanged, with factor
+    /// 1 and without computing the times, when the emitted light is constant.
+    fn weigh_in_time(&self, errs: &mut [f64], nt: usize, iv: Interval) -> f64 {
+        if self.brightness.is_empty() || nt == 0 {
+            return 1.0;
+        }
+        let clock = &self.tr.clock;
+        let times = if nt > 1 {
+            clock.control_times(iv)
+        } else {
+            vec![clock.mid(iv)]
+        };
+        if times.len() != nt {
             return 1.0;
         }
         let w: Vec<f64> = times.iter().map(|&t| 1.0 / self.brightness_at(t)).collect();
@@ -830,12 +840,7 @@ impl Solver<'_> {
                 let nt = usize::from(l.n_times);
                 let mut errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
-                let times = if nt > 1 {
-                    self.tr.clock.control_times(ek.interval)
-                } else {
-                    vec![self.tr.clock.mid(ek.interval)]
-                };
-                let light_err = l.light_err * self.weigh_in_time(&mut errs, nt, &times);
+                let light_err = l.light_err * self.weigh_in_time(&mut errs, nt, ek.interval);
                 match decide(light_err, &errs, nc, nt, eps) {
                     Verdict::Space if self.time_detail() && self.stuck_in_space(l.receiver) => {
                         // At the area floor a space split is not possible, and the link would
@@ -885,7 +890,7 @@ impl Solver<'_> {
                 let (max_err, mut errs) = element_errors(
                     &l.coef, &el.b, &emit_at, rho, order, &l.control, nc, &s_recv, &extra,
                 );
-                let max_err = max_err * self.weigh_in_time(&mut errs, times.len(), &times);
+                let max_err = max_err * self.weigh_in_time(&mut errs, times.len(), ek.interval);
                 // The direct value uses the emitter's mean radiance; where the emitter is already
                 // subdivided, its children's spread bounds the error of that mean. Unlike the
                 // variation over the receiver, that error is a bias with one sign for all of a
