@@ -24,6 +24,7 @@ from typing import Any
 import bpy
 
 from .blender import compat
+from .core import report
 from .core.lightmap import LightmapSettings, header_for
 from .core.scene import ExportedScene, ExportError, build_solver_scene
 from .core.settings import BakeSettings
@@ -168,11 +169,16 @@ def _bake_back(prepared: _PreparedBake, solution: Any, display: bool) -> dict[st
 
 
 def _summary_text(summary: dict[str, Any]) -> str:
-    return (
+    text = (
         f"Baked {summary['objects']} objects, {summary['corners']} corners × {summary['frames']} frames "
         f"(export {summary['export_s']:.2f} s, solve {summary['solve_s']:.2f} s, "
         f"bake-back {summary['bake_back_s']:.2f} s)"
     )
+    groups = report.group(summary.get("warnings", []))
+    if groups:
+        names = ", ".join(s for s, _ in groups[:4]) + (", …" if len(groups) > 4 else "")
+        text += f"; approximated or left out: {names} (Bake Report in the Space-Time Radiosity panel)"
+    return text
 
 
 def _error_types(sthr: ModuleType | None) -> tuple[type[BaseException], ...]:
@@ -244,6 +250,7 @@ class STHR_OT_bake(bpy.types.Operator):
             self.report({"ERROR"}, f"Space-Time Radiosity: writing the result failed: {exc}")
             return {"CANCELLED"}
         summary["warnings"] = list(prepared.exported.warnings)
+        context.scene.sthr.report = report.to_json(summary["warnings"])
         last_bake.clear()
         last_bake.update(summary)
         last_solution.clear()
@@ -359,6 +366,7 @@ class STHR_OT_clear_bake(bpy.types.Operator):
 
         count = bake_back.clear_bake()
         last_bake.clear()
+        context.scene.sthr.report = ""
         last_solution.clear()
         self.report({"INFO"}, f"Cleared the radiosity bake of {count} objects")
         return {"FINISHED"}

@@ -170,6 +170,12 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         subtype="FILE_PATH",
         options=compat.path_options(),
     )
+    report: StringProperty(  # type: ignore[valid-type]
+        name="Bake Report",
+        description="What the last bake approximated or left out, by object (core.report, JSON)",
+        default="",
+        options={"HIDDEN"},
+    )
 
 
 def bake_settings(scene: bpy.types.Scene) -> BakeSettings:

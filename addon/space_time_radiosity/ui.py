@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import textwrap
+
 import bpy
 
 __all__ = ["STHR_PT_bake", "classes", "register", "unregister"]
@@ -80,7 +82,38 @@ class STHR_PT_bake(bpy.types.Panel):
             layout.label(text=f"Baked: {len(baked)} objects, frames {start}–{start + count - 1}", icon="INFO")
 
 
-classes = (STHR_PT_bake,)
+class STHR_PT_report(bpy.types.Panel):
+    """What the last bake approximated or left out, by object"""
+
+    bl_label = "Bake Report"
+    bl_idname = "STHR_PT_report"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_parent_id = "STHR_PT_bake"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return bool(context.scene.sthr.report)
+
+    def draw(self, context: bpy.types.Context) -> None:
+        from .core import report
+
+        groups = report.from_json(context.scene.sthr.report)
+        if not groups:
+            self.layout.label(text="Nothing was approximated or left out", icon="CHECKMARK")
+            return
+        for subject, lines in groups:
+            box = self.layout.box()
+            box.label(text=subject, icon="ERROR")
+            col = box.column(align=True)
+            for line in lines:
+                for part in textwrap.wrap(line, 72):
+                    col.label(text=part)
+
+
+classes = (STHR_PT_bake, STHR_PT_report)
 
 
 def register() -> None:

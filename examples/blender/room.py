@@ -77,6 +77,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--basis", default="M2", choices=["HAAR", "M2", "M3"])
     ap.add_argument("--threads", type=int, default=0, help="solver threads (0 = all cores)")
     ap.add_argument("--final-gather", action="store_true", help="bake with the add-on's final gather")
+    ap.add_argument(
+        "--artist-materials",
+        action="store_true",
+        help="Principled BSDFs with their default specular layer (evaluated by Cycles) and the "
+        "panel's strength keyed 0.5x -> 1.5x over the shot (followed per frame): the materials "
+        "an artist's scene has, to measure what reading them costs",
+    )
     return ap.parse_args(argv)
 
 
@@ -102,6 +109,8 @@ def build_and_bake(bpy: Any, args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     build_scene(bpy, args.frames, args.cell)
+    if args.artist_materials:
+        artist_materials(bpy, args.frames)
     t_build = time.perf_counter() - t0
     scene = bpy.context.scene
     objs = mesh_objects(scene)
@@ -322,6 +331,32 @@ def build_scene(bpy: Any, frames: int, cell: float) -> None:
         spot_ob.keyframe_insert("rotation_quaternion", frame=f + 1)
     _linear(spot_ob)
     scene.frame_set(1)
+
+
+def artist_materials(bpy: Any, frames: int) -> None:
+    """Every Diffuse BSDF becomes a Principled BSDF with Blender's defaults (specular IOR level
+    0.5, roughness 0.5: Cycles' diffuse share, evaluated by a Cycles pass), and the panel's
+    emission strength is keyed linearly from 0.5× to 1.5× its value (followed per frame)."""
+    from space_time_radiosity.blender import compat  # noqa: PLC0415
+
+    for mat in bpy.data.materials:
+        nt = mat.node_tree
+        diffuse = [n for n in nt.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse"]
+        for d in diffuse:
+            p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+            p.inputs["Base Color"].default_value = d.inputs["Color"].default_value
+            nt.links.new(p.outputs["BSDF"], nt.nodes["Material Output"].inputs["Surface"])
+            nt.nodes.remove(d)
+        emission = [n for n in nt.nodes if n.bl_idname == "ShaderNodeEmission"]
+        for e in emission:
+            s = e.inputs["Strength"]
+            base = s.default_value
+            for frame, k in ((1, 0.5), (max(frames, 2), 1.5)):
+                s.default_value = base * k
+                s.keyframe_insert("default_value", frame=frame)
+            for fc in compat.action_fcurves(nt.animation_data):
+                for kp in fc.keyframe_points:
+                    kp.interpolation = "LINEAR"
 
 
 def _linear(ob: Any) -> None:

@@ -22,14 +22,10 @@ from ..core.mesh import build_face_layout
 from ..core.scene import ExportedLight, ExportedMesh, ExportedScene, ExportError
 from ..core import sides
 from ..core.settings import BakeSettings
-from . import bake_back, compat
+from . import bake_back, compat, materials
 
-__all__ = ["export_scene", "material_radiometry", "participating_objects"]
+__all__ = ["export_scene", "participating_objects"]
 
-#: Reflectance given to faces without a material (Blender's default grey).
-DEFAULT_REFLECTANCE = (0.8, 0.8, 0.8)
-#: Upper bound on reflectance: the solver needs ρ < 1 to converge.
-MAX_REFLECTANCE = 0.999
 #: Segments of the polygon that stands in for a disk or ellipse area light.
 DISK_SEGMENTS = 32
 
@@ -72,67 +68,6 @@ def participating_objects(
 
 
 # ------------------------------------------------------------------------------------------------
-# Materials
-# ------------------------------------------------------------------------------------------------
-
-
-def _socket_color(
-    socket: bpy.types.NodeSocket, fallback: Sequence[float], warnings: list[str], what: str
-) -> np.ndarray:
-    """Constant colour of a shader input; an RGB node is followed, anything else falls back."""
-    if socket.is_linked:
-        src = socket.links[0].from_node
-        if src.bl_idname == "ShaderNodeRGB":
-            return np.array(src.outputs[0].default_value[:3], dtype=np.float64)
-        warnings.append(f"{what}: '{socket.name}' is driven by a {src.bl_idname}; using a constant colour")
-        return np.array(fallback[:3], dtype=np.float64)
-    return np.array(socket.default_value[:3], dtype=np.float64)
-
-
-def _socket_value(socket: bpy.types.NodeSocket) -> float:
-    return 0.0 if socket.is_linked else float(socket.default_value)
-
-
-def material_radiometry(
-    mat: bpy.types.Material | None, warnings: list[str] | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Diffuse reflectance (clamped to [0, 0.999]) and emitted radiance of a material.
-
-    Principled BSDF: Base Color and Emission Color × Emission Strength; Diffuse BSDF: Color;
-    Emission: Color × Strength with zero reflectance.  Anything else uses the viewport colour.
-    """
-    warn = warnings if warnings is not None else []
-    if mat is None:
-        return np.array(DEFAULT_REFLECTANCE), np.zeros(3)
-    rho = np.array(mat.diffuse_color[:3], dtype=np.float64)
-    emit = np.zeros(3)
-    nt = mat.node_tree
-    shader = None
-    if nt is not None:
-        out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
-        if out is not None and out.inputs["Surface"].is_linked:
-            shader = out.inputs["Surface"].links[0].from_node
-    what = f"material '{mat.name}'"
-    if shader is None:
-        pass
-    elif shader.bl_idname == "ShaderNodeBsdfPrincipled":
-        rho = _socket_color(shader.inputs["Base Color"], mat.diffuse_color, warn, what)
-        emit = _socket_color(shader.inputs["Emission Color"], (0.0, 0.0, 0.0), warn, what) * _socket_value(
-            shader.inputs["Emission Strength"]
-        )
-    elif shader.bl_idname == "ShaderNodeBsdfDiffuse":
-        rho = _socket_color(shader.inputs["Color"], mat.diffuse_color, warn, what)
-    elif shader.bl_idname == "ShaderNodeEmission":
-        rho = np.zeros(3)
-        emit = _socket_color(shader.inputs["Color"], (1.0, 1.0, 1.0), warn, what) * _socket_value(
-            shader.inputs["Strength"]
-        )
-    else:
-        warn.append(f"{what}: shader {shader.bl_idname} is not supported; using its viewport colour")
-    return np.clip(rho, 0.0, MAX_REFLECTANCE), np.maximum(emit, 0.0)
-
-
-# ------------------------------------------------------------------------------------------------
 # Meshes
 # ------------------------------------------------------------------------------------------------
 
@@ -146,9 +81,9 @@ def _read(collection: bpy.types.bpy_prop_collection, attr: str, count: int, dtyp
 
 def _export_mesh(
     ob: bpy.types.Object, depsgraph: bpy.types.Depsgraph, warnings: list[str]
-) -> ExportedMesh | None:
-    """Object-space geometry and per-face materials of one evaluated mesh object (``None``
-    for a mesh without faces)."""
+) -> tuple[ExportedMesh, materials.ObjectMaterials] | None:
+    """Object-space geometry of one evaluated mesh object and what its materials need
+    (``None`` for a mesh without faces)."""
     ob_eval = ob.evaluated_get(depsgraph)
     me = ob_eval.to_mesh()
     try:
@@ -179,30 +114,31 @@ def _export_mesh(
 
     layout = build_face_layout(loop_vertices, loop_start, loop_total, tri_loops, tri_polys)
 
-    # Per-slot radiometry (slots resolved on the original object: object- or data-linked),
-    # from the user's materials, not the overrides of the Lightmaps mode.
+    # Materials as the user set them (slots resolved on the original object: object- or
+    # data-linked), not the overrides of the Lightmaps mode; evaluated per face and frame by
+    # ``materials.MaterialTracker`` once every mesh is read.
     from . import lightmaps
 
-    slots = lightmaps.original_materials(ob)
-    table_rho = np.empty((max(len(slots), 1), 3))
-    table_emit = np.empty((max(len(slots), 1), 3))
-    if not slots:
-        table_rho[0], table_emit[0] = material_radiometry(None)
-    for i, mat in enumerate(slots):
-        table_rho[i], table_emit[i] = material_radiometry(mat, warnings)
-    face_slot = np.clip(material_index[layout.face_polygons], 0, len(table_rho) - 1)
-    emission = table_emit[face_slot]
-    return ExportedMesh(
+    mats = materials.ObjectMaterials(
+        name=ob.name,
+        ob_eval=ob_eval,
+        slots=lightmaps.original_materials(ob),
+        material_index=material_index,
+        face_polygons=layout.face_polygons,
+    )
+    nf = len(layout.face_sizes)
+    mesh = ExportedMesh(
         name=ob.name,
         vertices=co,
         face_sizes=layout.face_sizes,
         face_indices=layout.face_indices,
-        reflectance=table_rho[face_slot],
-        emission=emission,
+        reflectance=np.zeros((nf, 3)),
+        emission=np.zeros((nf, 3)),
         world_from_object=np.zeros((0, 4, 4)),
         layout=layout,
         # Which sides receive and emit is decided for the whole scene (core.sides).
     )
+    return mesh, mats
 
 
 # ------------------------------------------------------------------------------------------------
@@ -266,24 +202,30 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
 
     depsgraph = context.evaluated_depsgraph_get()
     faceless: list[str] = []
+    object_materials: list[materials.ObjectMaterials] = []
     for ob in meshes_ob:
         try:
-            mesh = _export_mesh(ob, depsgraph, out.warnings)
+            exported = _export_mesh(ob, depsgraph, out.warnings)
         except ExportError:
             raise
         except Exception as exc:  # an unexpected mesh: report it with the object's name
             raise ExportError(f"object '{ob.name}': {exc}") from exc
-        if mesh is None:
+        if exported is None:
             faceless.append(ob.name)
         else:
-            out.meshes.append(mesh)
+            out.meshes.append(exported[0])
+            object_materials.append(exported[1])
     if faceless:
         names = ", ".join(f"'{n}'" for n in faceless)
         if not out.meshes:
             raise ExportError(f"no mesh object with faces takes part in the bake (without faces: {names})")
         out.warnings.append(f"skipped {len(faceless)} mesh object(s) without faces: {names}")
 
-    # Sample transforms and light parameters per frame.
+    tracker = materials.MaterialTracker(
+        context, depsgraph, object_materials, settings.frame_start, settings.frame_count, out.warnings
+    )
+
+    # Sample transforms, light parameters and animated materials per frame.
     all_obs = list(scene.objects)
     slot_of = {ob.name: i for i, ob in enumerate(all_obs)}
     n = settings.frame_count
@@ -300,11 +242,16 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
             for j, lob in enumerate(lights_ob):
                 light_power[k, j] = lob.data.energy
                 light_tint[k, j] = _light_tint(lob.data)
+            tracker.sample(k)
     finally:
         scene.frame_set(frame0, subframe=subframe0)
+    radiometry = tracker.finish()
 
     for m in out.meshes:
         m.world_from_object = np.ascontiguousarray(world[:, slot_of[m.name]])
+    for m in out.meshes:
+        face = radiometry[m.name]
+        m.reflectance, m.emission, m.emission_scale = face.reflectance, face.emission, face.emission_scale
 
     for j, lob in enumerate(lights_ob):
         light = lob.data

@@ -15,7 +15,8 @@ lit on one side shows that side, one lit on both the sum (one value per corner c
   is one-sided on the side its light sources are: its normals' side, or the other one
   (``flip_normals``) when every source is there — a room modelled as a scaled default cube,
   normals out, with its lamps inside — and two-sided when sources are on both sides.  A closed
-  mesh with no other source (lit by its own emission) keeps its normals.
+  mesh with no source at all keeps its normals; a closed mesh with emissive faces is two-sided
+  (its emission lights its inside, and comes back to its outside from the rest of the scene).
 
 Light sources for the side test are point and spot lights, area lights (their centres) and the
 emissive faces of other objects (their centres), at the first frame; suns are outside.  Cycles
@@ -180,6 +181,11 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
             continue
         shape = closure(m.vertices, m.face_sizes, m.face_indices)
         if not shape.oriented_closed:
+            m.two_sided, m.flip_normals = True, False
+            continue
+        if emissive:
+            # Its own emission lights its inside (Cycles emits from both sides), and what it
+            # emits outwards comes back to its outside from whatever else is in the scene.
             m.two_sided, m.flip_normals = True, False
             continue
         m.two_sided = False

@@ -1,9 +1,12 @@
 //! The solution and its views: per-corner radiance at every frame (DESIGN.md §4,
 //! Reconstruction), point queries for lightmaps, and `.npy` output.
 //!
-//! A corner's radiance at frame f is the value at t_f of the leaf element under that corner,
-//! averaged (weighted by leaf area) with the corners of the other faces of the same object that
-//! share the vertex and whose normals are within the smoothing angle, so hard edges stay crisp.
+//! A corner's radiance at frame f is the value B = Lₑ + ρ·H at t_f of the leaf element under
+//! that corner, with its reflected part smoothed: H = (B − Lₑ)/ρ is averaged (weighted by leaf
+//! area) with the corners of the other faces of the same object that share the vertex and
+//! whose normals are within the smoothing angle, so hard edges stay crisp, and the corner gets
+//! its own face's Lₑ + ρ·H̄ — a material boundary (a lamp panel in a wall, a red stripe on a
+//! white one) keeps its emission and colour on each side instead of blending them.
 //! Negative values that a higher-order time basis can produce are clamped to 0 and counted.
 
 use crate::error::{Error, Result};
@@ -602,20 +605,41 @@ impl Solution {
                             (value, area)
                         })
                         .collect();
+                    // Emission at this frame per face: what smoothing leaves out.
+                    let scale = match obj.emission_scale.len() {
+                        0 => 1.0,
+                        1 => obj.emission_scale[0],
+                        n => obj.emission_scale[frame.min(n - 1)],
+                    };
+                    let emitted = |f: usize| {
+                        let e = obj.emission[f];
+                        [e[0] * scale, e[1] * scale, e[2] * scale]
+                    };
                     let mut out = Vec::with_capacity(slots.len() * 3);
                     let mut neg = 0u64;
-                    for nb in &neighbours {
-                        let mut acc = [0.0; 3];
-                        let mut w = 0.0;
-                        for &o in nb {
-                            let (v, a) = raw[o];
-                            for c in 0..3 {
-                                acc[c] += a * v[c];
-                            }
-                            w += a;
-                        }
+                    for (s, nb) in neighbours.iter().enumerate() {
+                        let f = slots[s].0;
+                        let (rho, e) = (obj.reflectance[f], emitted(f));
                         for c in 0..3 {
-                            let v = if w > 0.0 { acc[c] / w } else { 0.0 };
+                            // B = Lₑ + ρ·H: the irradiance term H is continuous across
+                            // faces of different materials, Lₑ and ρ are not.
+                            let v = if rho[c] > 0.0 {
+                                let mut acc = 0.0;
+                                let mut w = 0.0;
+                                for &o in nb {
+                                    let fo = slots[o].0;
+                                    let ro = obj.reflectance[fo][c];
+                                    if ro > 0.0 {
+                                        let (vo, a) = raw[o];
+                                        acc += a * (vo[c] - emitted(fo)[c]) / ro;
+                                        w += a;
+                                    }
+                                }
+                                let h = if w > 0.0 { acc / w } else { 0.0 };
+                                e[c] + rho[c] * h
+                            } else {
+                                raw[s].0[c]
+                            };
                             if v < 0.0 {
                                 neg += 1;
                             }

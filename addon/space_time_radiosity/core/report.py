@@ -1,0 +1,45 @@
+"""The bake report: what a bake approximated or left out, grouped by what it is about (no bpy).
+
+Every export and solver warning names what it is about as ``object 'X'``, ``material 'M'``,
+``light 'L'`` or ``world 'W'``; the report groups the lines under the first such name, in the
+order they first appear, so the panel can show them per object (and per material, light,
+world).  Lines that name nothing go under "Scene".
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+__all__ = ["group", "to_json", "from_json"]
+
+_SUBJECT = re.compile(r"\b(object|material|light|world|area light|collection)s? '([^']*)'")
+
+
+def group(warnings: list[str]) -> list[tuple[str, list[str]]]:
+    """``[(subject, lines)]``: the warnings under the first thing each one names."""
+    order: list[str] = []
+    lines: dict[str, list[str]] = {}
+    for w in warnings:
+        m = _SUBJECT.search(w)
+        subject = f"{m.group(1).capitalize()} '{m.group(2)}'" if m else "Scene"
+        if subject not in lines:
+            order.append(subject)
+            lines[subject] = []
+        if w not in lines[subject]:
+            lines[subject].append(w)
+    return [(s, lines[s]) for s in order]
+
+
+def to_json(warnings: list[str]) -> str:
+    """The report as stored with the bake (a JSON list of [subject, lines])."""
+    return json.dumps(group(warnings))
+
+
+def from_json(text: str) -> list[tuple[str, list[str]]]:
+    """The stored report; an empty or unreadable one is empty."""
+    try:
+        data = json.loads(text) if text else []
+        return [(str(s), [str(x) for x in ls]) for s, ls in data]
+    except (ValueError, TypeError):
+        return []
