@@ -205,7 +205,7 @@ def check_playback_size(exported: ExportedScene) -> None:
     if limit is None:
         return
     for m in exported.meshes:
-        if m.is_light or m.layout is None:
+        if not m.baked or m.layout is None:
             continue
         values = exported.frame_count * m.layout.loop_count
         if values > limit:
@@ -284,7 +284,7 @@ def apply_solution(
     holders: dict[str, bpy.types.Object] = {}
     try:
         for m in exported.meshes:
-            if m.is_light:
+            if not m.baked:  # area lights, and geometry that cannot hold a bake
                 continue
             values = corner_radiance[m.name]
             if m.layout is None:

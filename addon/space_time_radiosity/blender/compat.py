@@ -18,6 +18,12 @@ light ``exposure``, ``use_temperature``         no     yes    yes
 area light ``normalize``                        no     yes    yes
 EEVEE's engine identifier                       NEXT   NEXT   EEVEE
 ============================================  =====  =====  =====
+
+Light shadows: ``Light.use_shadow`` (Cycles' and EEVEE's *Cast Shadow* in 4.x and 5.0); a
+Blender with only the older ``light.cycles.cast_shadow`` is read through that.  Per-object ray
+visibility (``visible_diffuse``, ``visible_shadow``) and ``is_holdout`` are Object properties in
+every supported version; they are read with a default so that a Blender without one behaves as
+if the ray type were visible.  (These, and the object types below, were checked in 5.0.1 only.)
 """
 
 from __future__ import annotations
@@ -29,14 +35,18 @@ import bpy
 __all__ = [
     "PLAYBACK_FLOAT_LIMIT",
     "action_fcurves",
+    "UNREPRESENTABLE_TYPES",
     "area_light_normalized",
     "eevee_engine",
     "has_integer_math",
+    "light_casts_shadow",
     "light_exposure",
     "light_temperature_color",
     "node_tree",
     "path_options",
     "playback_value_limit",
+    "ray_visible",
+    "unrepresentable_kind",
 ]
 
 #: Without the Integer Math node the playback index frame · corners + corner is computed in
@@ -128,3 +138,34 @@ def eevee_engine() -> str:
     """Render engine identifier of EEVEE: ``BLENDER_EEVEE_NEXT`` in 4.2–4.5, ``BLENDER_EEVEE`` in 5.0."""
     items = bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items
     return "BLENDER_EEVEE_NEXT" if "BLENDER_EEVEE_NEXT" in items else "BLENDER_EEVEE"
+
+
+#: Object types the bake cannot represent, and what to call them in a warning.  Grease pencil
+#: objects are ``GPENCIL`` up to 4.2 and ``GREASEPENCIL`` (version 3) from 4.3 on.
+UNREPRESENTABLE_TYPES: dict[str, str] = {
+    "VOLUME": "volume",
+    "POINTCLOUD": "point cloud",
+    "CURVES": "hair curves",
+    "GPENCIL": "grease pencil",
+    "GREASEPENCIL": "grease pencil",
+}
+
+
+def unrepresentable_kind(object_type: str) -> str | None:
+    """What to call an object of ``object_type`` that the bake cannot represent, else None."""
+    return UNREPRESENTABLE_TYPES.get(object_type)
+
+
+def light_casts_shadow(light: bpy.types.Light) -> bool:
+    """Whether the light casts shadows in Blender (``use_shadow``; ``cycles.cast_shadow`` in a
+    Blender that has only that)."""
+    if hasattr(light, "use_shadow"):
+        return bool(light.use_shadow)
+    cycles = getattr(light, "cycles", None)
+    return bool(getattr(cycles, "cast_shadow", True))
+
+
+def ray_visible(ob: bpy.types.Object, ray: str) -> bool:
+    """Whether ``ob`` is visible to ``ray`` rays (``"diffuse"``, ``"shadow"``, …: the Object's
+    ``visible_<ray>``); True when the property does not exist."""
+    return bool(getattr(ob, f"visible_{ray}", True))

@@ -187,7 +187,7 @@ def _check_names(exported: ExportedScene) -> None:
     Windows device name cannot be written there."""
     stems: dict[str, str] = {}
     for m in exported.meshes:
-        if m.is_light:
+        if not m.baked:
             continue
         stem = safe_name(m.name)
         key = stem.casefold()  # Windows' and macOS' file systems ignore case: Box and box clash
@@ -213,7 +213,7 @@ def check_outputs(exported: ExportedScene, settings: LightmapSettings) -> str:
         )
     _check_names(exported)
     for m in exported.meshes:
-        ob = bpy.data.objects.get(m.name) if not m.is_light else None
+        ob = bpy.data.objects.get(m.name) if m.baked else None
         if ob is not None and settings.uv_map not in ob.data.uv_layers and len(ob.data.uv_layers) >= 8:
             raise ExportError(
                 f"object '{ob.name}' already has 8 UV maps; cannot add the lightmap UV map '{settings.uv_map}'"
@@ -246,14 +246,14 @@ def write_all(
     out = WrittenLightmaps(exported.frame_start, exported.frame_count, folder, settings.uv_map)
     try:
         for m in exported.meshes:
-            if m.is_light:
+            if not m.baked:
                 continue
             ob = bpy.data.objects[m.name]
             prev = ob.get(RECORD)
             if ensure_uv_map(ob, settings) or (prev is not None and prev.get("uv_created")):
                 out.created_uv.add(m.name)
         for m in exported.meshes:
-            if m.is_light:
+            if not m.baked:
                 continue
             ob = bpy.data.objects[m.name]
             assert m.layout is not None

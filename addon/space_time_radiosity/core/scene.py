@@ -29,7 +29,9 @@ class ExportError(Exception):
 
 @dataclass
 class ExportedMesh:
-    """One solver object: a Blender mesh object, or an area light turned into an emitter.
+    """One solver object: a Blender mesh object, an area light turned into an emitter, or
+    geometry that lights and shadows the bake without receiving it (``occluder_only``: a curve,
+    text, surface or metaball object, or an instance).
 
     Attributes:
         name: Blender object name (errors and results are keyed by it).
@@ -42,6 +44,8 @@ class ExportedMesh:
         two_sided: faces receive and emit on both sides (``core.sides``).
         flip_normals: one-sided faces receive on the back of their normals (``core.sides``).
         is_light: True for an area light's emitter (no bake-back).
+        occluder_only: True for geometry that occludes and reflects but cannot hold a bake
+            (no bake-back, no lightmap); its faces are still solved.
     """
 
     name: str
@@ -56,6 +60,12 @@ class ExportedMesh:
     two_sided: bool = False
     flip_normals: bool = False
     is_light: bool = False
+    occluder_only: bool = False
+
+    @property
+    def baked(self) -> bool:
+        """True if the solution is written back to this object (a Blender mesh object)."""
+        return not (self.is_light or self.occluder_only)
 
 
 @dataclass
@@ -94,9 +104,10 @@ class ExportedScene:
         The solver validates everything again; this catches the common mistakes (non-finite
         values, meshes without area, nothing to bake) with a message about the Blender object.
         """
-        if not any(not m.is_light for m in self.meshes):
+        if not any(m.baked for m in self.meshes):
             raise ExportError("no mesh object takes part in the bake")
         n = self.frame_count
+        areas_of: dict[tuple[int, int, int], np.ndarray] = {}  # instances share their arrays
         for m in self.meshes:
             kind = "area light" if m.is_light else "object"
             if m.world_from_object.shape != (n, 4, 4):
@@ -109,7 +120,10 @@ class ExportedScene:
                 raise ExportError(f"{kind} '{m.name}' has non-finite vertex positions")
             if len(m.face_sizes) == 0:
                 raise ExportError(f"{kind} '{m.name}' has no faces")
-            areas = face_areas(m.vertices, m.face_sizes, m.face_indices)
+            key = (id(m.vertices), id(m.face_sizes), id(m.face_indices))
+            areas = areas_of.get(key)
+            if areas is None:
+                areas = areas_of[key] = face_areas(m.vertices, m.face_sizes, m.face_indices)
             if not (areas > 0.0).any():
                 raise ExportError(f"{kind} '{m.name}' has zero area (all its faces are degenerate)")
             if not (np.isfinite(m.emission).all() and (m.emission >= 0.0).all()):
@@ -131,7 +145,8 @@ class ExportedScene:
 def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, dict[str, int]]:
     """Build an ``sthr.Scene`` from ``exported``.
 
-    Returns the scene and the solver object index of each baked (non-light) mesh by name.
+    Returns the scene and the solver object index of each baked mesh by name (not of area
+    lights, nor of occluder-only geometry: those receive no bake-back).
     ``sthr`` is passed in so that this module stays importable without the native module.
     """
     scene = sthr.Scene(frame_start=exported.frame_start, frame_count=exported.frame_count, fps=exported.fps)
@@ -151,7 +166,7 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
             two_sided=m.two_sided,
             flip_normals=m.flip_normals,
         )
-        if not m.is_light:
+        if m.baked:
             indices[m.name] = int(index)
     for light in exported.lights:
         pos = np.ascontiguousarray(light.position, dtype=np.float64)

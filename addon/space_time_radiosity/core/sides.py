@@ -135,6 +135,14 @@ def points_inside(
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     v = np.asarray(world_vertices, dtype=np.float64)
+    # A point outside the mesh's bounding box is outside it (most lights, for small objects and
+    # instances): only the others are ray-tested.
+    near = ((pts >= v.min(axis=0)) & (pts <= v.max(axis=0))).all(axis=1)
+    if not near.all():
+        inside = np.zeros(len(pts), dtype=bool)
+        if near.any():
+            inside[near] = points_inside(v, face_sizes, face_indices, pts[near])
+        return inside
     t = _triangles(face_sizes, face_indices)
     a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
     d = np.array([0.5773502691896258, 0.6123724356957945, 0.5400617248673217])  # generic
@@ -165,6 +173,8 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
     notes: list[str] = []
     lights = np.asarray(light_points, dtype=np.float64).reshape(-1, 3)
     emitters = {m.name: _emitter_points(m) for m in meshes}
+    emitters = {name: p for name, p in emitters.items() if len(p)}  # few: keeps the loop below linear
+    closures: dict[tuple[int, int, int], Closure] = {}  # instances share their arrays
     for m in meshes:
         emissive = bool((np.asarray(m.emission) > 0.0).any())
         if getattr(m, "is_light", False):
@@ -178,7 +188,10 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
         if mode == "TWO_SIDED":
             m.two_sided, m.flip_normals = True, False
             continue
-        shape = closure(m.vertices, m.face_sizes, m.face_indices)
+        key = (id(m.vertices), id(m.face_sizes), id(m.face_indices))
+        shape = closures.get(key)
+        if shape is None:
+            shape = closures[key] = closure(m.vertices, m.face_sizes, m.face_indices)
         if not shape.oriented_closed:
             m.two_sided, m.flip_normals = True, False
             continue
