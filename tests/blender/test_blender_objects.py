@@ -211,8 +211,10 @@ def test_unrepresentable_objects_are_named(empty_scene):
     bpy.context.scene.collection.objects.link(volume)
     hair = bpy.data.objects.new("Fur", bpy.data.hair_curves.new("Fur"))
     bpy.context.scene.collection.objects.link(hair)
+    cloud = bpy.data.objects.new("Dust", bpy.data.pointclouds.new("Dust"))
+    bpy.context.scene.collection.objects.link(cloud)
     ex = _export()
-    assert _warned(ex.warnings, "volume 'Smoke'", "hair curves 'Fur'", "cannot be represented")
+    assert _warned(ex.warnings, "hair curves 'Fur'", "point cloud 'Dust'", "volume 'Smoke'", "cannot be represented")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -279,6 +281,8 @@ def test_light_details_are_warned(empty_scene):
     area.data.spread = np.radians(90.0)
     hard = _lamp("NoShadow", location=(2.0, 0.0, 3.0))
     hard.data.use_shadow = False
+    linked = _lamp("Linked", location=(-2.0, 0.0, 3.0))
+    linked.light_linking.receiver_collection = bpy.data.collections.new("Receivers")
     ex = _export()
     w = ex.warnings
     assert _warned(w, "light 'Soft'", "radius 0.25 m", "treated as a point (hard shadows)")
@@ -286,7 +290,8 @@ def test_light_details_are_warned(empty_scene):
     assert _warned(w, "sun 'Sun'", "angle 5.73°")
     assert _warned(w, "area light 'Panel'", "spread 90°")
     assert _warned(w, "light 'NoShadow' casts no shadows")
-    assert not _warned(w, "'NoShadow'", "radius")
+    assert _warned(w, "light 'Linked'", "linking are ignored")
+    assert not _warned(w, "'NoShadow'", "radius") and not _warned(w, "'Soft'", "linking")
 
 
 def test_light_invisible_to_diffuse_rays_is_not_baked(empty_scene):

@@ -40,6 +40,7 @@ __all__ = [
     "eevee_engine",
     "has_integer_math",
     "light_casts_shadow",
+    "light_linked",
     "light_exposure",
     "light_temperature_color",
     "node_tree",
@@ -169,3 +170,10 @@ def ray_visible(ob: bpy.types.Object, ray: str) -> bool:
     """Whether ``ob`` is visible to ``ray`` rays (``"diffuse"``, ``"shadow"``, …: the Object's
     ``visible_<ray>``); True when the property does not exist."""
     return bool(getattr(ob, f"visible_{ray}", True))
+
+
+def light_linked(ob: bpy.types.Object) -> bool:
+    """Whether the object uses light or shadow linking (``light_linking``, 4.0+: a receiver or
+    blocker collection is set)."""
+    link = getattr(ob, "light_linking", None)
+    return link is not None and (link.receiver_collection is not None or link.blocker_collection is not None)

@@ -338,7 +338,7 @@ def _area_light_geometry(light: bpy.types.AreaLight) -> tuple[np.ndarray, np.nda
 
 def bytes_per_frame(context: bpy.types.Context, settings: BakeSettings) -> int:
     """Bytes the export and the bake-back hold per baked frame, at least: a transform per scene
-    object (row-major float64, and the copies per mesh), the light tracks, and per mesh corner
+    object and instance (row-major float64, and the copies per mesh), the light tracks, and per mesh corner
     the solution's copy, the loop values and the holder mesh (RGB float32, one float64 pass)."""
     scene = context.scene
     objects = len(scene.objects)
@@ -347,7 +347,9 @@ def bytes_per_frame(context: bpy.types.Context, settings: BakeSettings) -> int:
         me = ob.data
         corners += len(me.loops) if me is not None else 0
     lights = sum(1 for ob in scene.objects if ob.type == "LIGHT")
-    return objects * 2 * 128 + lights * 10 * 8 + corners * (12 + 24 + 12 + 12)
+    # Instances (at the current frame): a transform each, sampled and copied.
+    instances = sum(1 for inst in context.evaluated_depsgraph_get().object_instances if inst.is_instance)
+    return (objects + instances) * 2 * 128 + lights * 10 * 8 + corners * (12 + 24 + 12 + 12)
 
 
 def _is_bake_modifier(mod: bpy.types.Modifier) -> bool:
@@ -591,6 +593,10 @@ def _light_detail_warnings(lob: bpy.types.Object) -> list[str]:
         )
     if not compat.light_casts_shadow(light):
         out.append(f"light '{lob.name}' casts no shadows in Blender (Cast Shadow off), but is shadowed in the bake")
+    if compat.light_linked(lob):
+        out.append(
+            f"light '{lob.name}': light and shadow linking are ignored: it lights and is blocked by everything"
+        )
     return out
 
 
