@@ -325,3 +325,25 @@ def test_object_ray_visibility_and_holdout_are_warned(empty_scene):
     assert _warned(ex.warnings, "'Ground'", "Diffuse is off", "still baked")
     assert _warned(ex.warnings, "'Hole'", "holdout")
     assert {m.name for m in ex.meshes if m.baked} == {"Ground", "Ghost", "Hole"}
+
+
+def test_vertex_instancing_and_hidden_emitter_follow_the_render(empty_scene):
+    """The child of a vertex instancer is drawn only at the vertices, and an instancer with
+    Show Instancer for Render off is not drawn: both as in a render."""
+    _ground()
+    _lamp()
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.0, 1.0))
+    dots = bpy.context.object
+    dots.name = "Dots"
+    dots.instance_type = "VERTS"
+    dots.show_instancer_for_render = False
+    bpy.ops.mesh.primitive_cube_add(size=0.2)
+    dot = bpy.context.object
+    dot.name = "Dot"
+    dot.parent = dots
+    ex = _export()
+    assert {m.name for m in ex.meshes if m.baked} == {"Ground"}
+    assert sorted(m.name for m in ex.meshes if m.occluder_only) == [f"Dots/Dot[{i}]" for i in range(4)]
+    corners = sorted(tuple(np.round(m.world_from_object[0, :3, 3], 6)) for m in ex.meshes if m.occluder_only)
+    assert corners == sorted((x, y, 1.0) for x in (-1.0, 1.0) for y in (-1.0, 1.0))
+    assert _warned(ex.warnings, "'Dot', 'Dots': not rendered by Blender")
