@@ -578,3 +578,14 @@ class MaterialTracker:
                     f"{_label(self.unique[key])}: its diffuse colour changes over {_frames(self.frame_start, ks)}; "
                     f"reflectance is constant in the solver, so the bake uses its value at frame {self.ref_frame}"
                 )
+
+
+def walker_faces(o: ObjectMaterials) -> tuple[np.ndarray, np.ndarray]:
+    """ρ and Lₑ per solver face by the node walker alone, at the current frame (for
+    instances, which only occlude and reflect: no Cycles pass, no per-frame tracking)."""
+    slots = o.slots or [None]
+    table = [evaluate(m) for m in slots]
+    face_slot = o.face_slots()
+    rho = np.array([r.rho for r in table])[face_slot]
+    emit = np.array([r.emit for r in table])[face_slot]
+    return rho, emit

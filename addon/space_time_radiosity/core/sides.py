@@ -15,8 +15,10 @@ lit on one side shows that side, one lit on both the sum (one value per corner c
   is one-sided on the side its light sources are: its normals' side, or the other one
   (``flip_normals``) when every source is there — a room modelled as a scaled default cube,
   normals out, with its lamps inside — and two-sided when sources are on both sides.  A closed
-  mesh with no source at all keeps its normals; a closed mesh with emissive faces is two-sided
-  (its emission lights its inside, and comes back to its outside from the rest of the scene).
+  mesh with no source at all keeps its normals.  A closed mesh with emissive faces counts its own
+  emission as a source inside it (Cycles emits from both sides), and any other object outside it
+  as a source outside (it sends the outward emission back): a lone glowing sphere is one-sided
+  on its inside, a glowing lamp cube in a room two-sided.
 
 Light sources for the side test are point and spot lights, area lights (their centres) and the
 emissive faces of other objects (their centres), at the first frame; suns are outside.  Cycles
@@ -136,6 +138,14 @@ def points_inside(
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     v = np.asarray(world_vertices, dtype=np.float64)
+    # A point outside the mesh's bounding box is outside it (most lights, for small objects and
+    # instances): only the others are ray-tested.
+    near = ((pts >= v.min(axis=0)) & (pts <= v.max(axis=0))).all(axis=1)
+    if not near.all():
+        inside = np.zeros(len(pts), dtype=bool)
+        if near.any():
+            inside[near] = points_inside(v, face_sizes, face_indices, pts[near])
+        return inside
     t = _triangles(face_sizes, face_indices)
     a, b, c = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
     d = np.array([0.5773502691896258, 0.6123724356957945, 0.5400617248673217])  # generic
@@ -166,6 +176,8 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
     notes: list[str] = []
     lights = np.asarray(light_points, dtype=np.float64).reshape(-1, 3)
     emitters = {m.name: _emitter_points(m) for m in meshes}
+    emitters = {name: p for name, p in emitters.items() if len(p)}  # few: keeps the loop below linear
+    closures: dict[tuple[int, int, int], Closure] = {}  # instances share their arrays
     for m in meshes:
         emissive = bool((np.asarray(m.emission) > 0.0).any())
         if getattr(m, "is_light", False):
@@ -179,25 +191,27 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
         if mode == "TWO_SIDED":
             m.two_sided, m.flip_normals = True, False
             continue
-        shape = closure(m.vertices, m.face_sizes, m.face_indices)
+        key = (id(m.vertices), id(m.face_sizes), id(m.face_indices))
+        shape = closures.get(key)
+        if shape is None:
+            shape = closures[key] = closure(m.vertices, m.face_sizes, m.face_indices)
         if not shape.oriented_closed:
-            m.two_sided, m.flip_normals = True, False
-            continue
-        if emissive:
-            # Its own emission lights its inside (Cycles emits from both sides), and what it
-            # emits outwards comes back to its outside from whatever else is in the scene.
             m.two_sided, m.flip_normals = True, False
             continue
         m.two_sided = False
         m.flip_normals = False
         sources = [lights] + [p for name, p in emitters.items() if name != m.name]
+        if emissive:
+            # Its own emission lights its inside (Cycles emits from both sides); what it emits
+            # outwards comes back to its outside from any other object there.
+            sources += [_box_corners(o) for o in meshes if o is not m and not getattr(o, "is_light", False)]
         points = np.concatenate(sources) if sources else np.zeros((0, 3))
-        if len(points) == 0 and not suns:
+        if len(points) == 0 and not suns and not emissive:
             continue
         world = _world_vertices(m)
         inside = points_inside(world, m.face_sizes, m.face_indices, points)
         # Suns shine from outside.
-        any_in, any_out = bool(inside.any()), bool((~inside).any()) or suns
+        any_in, any_out = bool(inside.any()) or emissive, bool((~inside).any()) or suns
         front_is_inside = not shape.outward
         if any_in and any_out:
             m.two_sided = True
@@ -209,6 +223,15 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
                 f" and every light {where} it: it receives light on its {where}"
             )
     return notes
+
+
+def _box_corners(m) -> np.ndarray:
+    """The 8 corners of an object's world bounding box at the first frame."""
+    w = _world_vertices(m)
+    if len(w) == 0:
+        return np.zeros((0, 3))
+    lo, hi = w.min(axis=0), w.max(axis=0)
+    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
 
 
 def _world_vertices(m) -> np.ndarray:
