@@ -23,7 +23,8 @@ or, without blocking (e.g. from a Blender modal operator)::
     solution = job.result()
 
 Radiometric units: emission is radiance (W·sr⁻¹·m⁻²), point/spot intensity W/sr, sun
-intensity W/m²; results are outgoing radiance.
+intensity W/m², environment (sky) colour × intensity radiance W·sr⁻¹·m⁻²; results are
+outgoing radiance.
 """
 
 from ._sthr import (

@@ -114,6 +114,15 @@ class Scene:
         intensity: npt.ArrayLike | float,
     ) -> int:
         """Add a sun light (irradiance in W/m²); returns its index."""
+    def add_environment_light(
+        self,
+        name: str,
+        color: npt.ArrayLike,
+        intensity: npt.ArrayLike | float,
+    ) -> int:
+        """Add an environment light (the World background): a uniform sky of radiance
+        color × intensity (W·sr⁻¹·m⁻²), color (3,) or (N,3), intensity float or (N,); no
+        position or direction. Returns its index."""
     @property
     def object_count(self) -> int: ...
     @property

@@ -261,6 +261,31 @@ impl PyScene {
         self.push_light(py, light)
     }
 
+    /// Add an environment light (Blender's World background) and return its index: a uniform
+    /// sky at infinity whose radiance ``color`` × ``intensity`` (W·sr⁻¹·m⁻² per channel) arrives
+    /// from every direction no geometry blocks. ``color`` is (3,) or (N, 3) per frame,
+    /// ``intensity`` a float or (N,); no position or direction. A point with normal n gathers
+    /// E = ∫ L V cosθ dω = π L V̄, V̄ its unoccluded cosine-weighted fraction of the hemisphere
+    /// (128 stratified shadow rays per point).
+    fn add_environment_light(
+        &self,
+        py: Python<'_>,
+        name: String,
+        color: &Bound<'_, PyAny>,
+        intensity: &Bound<'_, PyAny>,
+    ) -> PyResult<usize> {
+        let owner = format!("light '{name}'");
+        let light = sthr::Light {
+            kind: sthr::LightKind::Environment,
+            position: Vec::new(),
+            direction: Vec::new(),
+            color: rows3(color, &owner, "color", true)?,
+            intensity: scalar_track(intensity, &owner, "intensity")?,
+            name,
+        };
+        self.push_light(py, light)
+    }
+
     /// Number of objects.
     #[getter]
     fn object_count(&self) -> usize {

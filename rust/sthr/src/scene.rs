@@ -3,7 +3,8 @@
 //!
 //! Units are radiance throughout (W·sr⁻¹·m⁻²): a face's `emission` is its emitted radiance Lₑ, and
 //! its outgoing radiance is L = Lₑ + (ρ/π)·E_irr. Point and spot intensities are radiant
-//! intensities (W/sr); a sun's `intensity` is its irradiance on a surface facing it (W/m²).
+//! intensities (W/sr); a sun's `intensity` is its irradiance on a surface facing it (W/m²); an
+//! environment's `intensity` (× colour) is the radiance of the sky at infinity (W·sr⁻¹·m⁻²).
 //!
 //! Time: frame `i` (0-based index into the range) is at t = i / fps; the animation spans
 //! [0, count / fps). Per-frame tracks hold one value (constant) or one value per frame.
@@ -157,24 +158,30 @@ pub enum LightKind {
     },
     /// Directional light; `intensity` is the irradiance (W/m²) on a surface facing it.
     Sun,
+    /// A uniform sky at infinity (Blender's World background): colour × intensity is the
+    /// radiance L(t) (W·sr⁻¹·m⁻², per channel) arriving from every direction of the sphere that
+    /// no geometry blocks. A receiver point x with normal n gets the irradiance
+    /// E = ∫_Ω L V(x, ω) cosθ dω = π L V̄(x), with V̄ the cosine-weighted unoccluded fraction of
+    /// its hemisphere (both hemispheres for a two-sided face); no position or direction.
+    Environment,
 }
 
-/// A point, spot or sun light with per-frame tracks.
+/// A point, spot, sun or environment light with per-frame tracks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Light {
     /// Name used in messages.
     pub name: String,
     /// Kind and shape parameters.
     pub kind: LightKind,
-    /// World position per frame (ignored for suns).
+    /// World position per frame (ignored for suns and environments).
     #[serde(default)]
     pub position: Vec<[f64; 3]>,
-    /// World direction the light points to, per frame (spot and sun).
+    /// World direction the light points to, per frame (spot and sun; ignored otherwise).
     #[serde(default)]
     pub direction: Vec<[f64; 3]>,
     /// RGB colour per frame.
     pub color: Vec<[f64; 3]>,
-    /// Intensity per frame: W/sr (point, spot) or W/m² (sun).
+    /// Intensity per frame: W/sr (point, spot), W/m² (sun) or W·sr⁻¹·m⁻² (environment).
     pub intensity: Vec<f64>,
 }
 
@@ -891,8 +898,9 @@ fn validate_light(light: &Light, fr: FrameRange) -> Result<()> {
         light: light.name.clone(),
         reason,
     };
-    let needs_pos = !matches!(light.kind, LightKind::Sun);
-    let needs_dir = !matches!(light.kind, LightKind::Point);
+    // A sun has no position, a point light no direction, an environment neither.
+    let needs_pos = matches!(light.kind, LightKind::Point | LightKind::Spot { .. });
+    let needs_dir = matches!(light.kind, LightKind::Spot { .. } | LightKind::Sun);
     if needs_pos && light.position.is_empty() {
         return Err(bad("a point or spot light needs a position".into()));
     }
@@ -910,7 +918,7 @@ fn validate_light(light: &Light, fr: FrameRange) -> Result<()> {
     ] {
         check_track_len(&owner, what, len, fr.count, true)?;
     }
-    // A point light has no direction and a sun no position: those tracks are not used.
+    // Tracks a light's kind does not use are not checked.
     let used: [(&str, &[[f64; 3]], bool); 3] = [
         ("position", &light.position, needs_pos),
         ("direction", &light.direction, needs_dir),

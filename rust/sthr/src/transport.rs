@@ -190,11 +190,11 @@ impl LightTrack {
             ]
         })?;
         let position = match self.kind {
-            LightKind::Sun => None,
+            LightKind::Sun | LightKind::Environment => None,
             _ => lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s)),
         };
         let direction = match self.kind {
-            LightKind::Point => None,
+            LightKind::Point | LightKind::Environment => None,
             _ => lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize()),
         };
         Some(LightState {
@@ -206,7 +206,8 @@ impl LightTrack {
 
     /// A proxy of the light's emitted power at time t (channel mean), for the brightness
     /// profile of [`Transport::emitted_power_at`]: 4π·I for a point or spot light,
-    /// E_sun·`sun_area` for a sun.
+    /// E_sun·`sun_area` for a sun, and π·L·4·`sun_area` for an environment (a convex scene of
+    /// area A = 4·`sun_area` under a sky of radiance L receives E = πL everywhere, π·L·A).
     #[must_use]
     pub fn power_at(&self, t: f64, fps: f64, sun_area: f64) -> f64 {
         let Some(st) = self.state(t, fps) else {
@@ -215,6 +216,7 @@ impl LightTrack {
         let mean = (st.rgb[0] + st.rgb[1] + st.rgb[2]) / 3.0;
         match self.kind {
             LightKind::Sun => mean * sun_area,
+            LightKind::Environment => mean * std::f64::consts::PI * 4.0 * sun_area,
             _ => mean * 4.0 * std::f64::consts::PI,
         }
     }
@@ -223,7 +225,10 @@ impl LightTrack {
     /// without visibility, and the point a shadow ray must reach, for the light in state `st`.
     ///
     /// Point: E = I cosθ / r²; spot: the same times Blender's cone mask
-    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ.
+    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ;
+    /// environment: E = πL, the unoccluded hemisphere, with the ray to the zenith x + n·far
+    /// (its visibility is not one ray but [`Transport::sky_fraction`]'s estimate, taken by
+    /// [`Transport::light_with`]).
     fn gathered_from(
         &self,
         st: &LightState,
@@ -267,6 +272,7 @@ impl LightTrack {
                 }
                 (f, p)
             }
+            LightKind::Environment => return Some((rgb, x + n * far)),
         };
         let k = factor / std::f64::consts::PI;
         Some(([rgb[0] * k, rgb[1] * k, rgb[2] * k], target))
@@ -279,12 +285,13 @@ impl LightTrack {
     /// the spot's cone with the margin of its bounding sphere (centre c, radius R): the angle
     /// between the spot's axis and c − p, less asin(R / |c − p|), exceeds the cone's half
     /// angle. Both tests leave a margin of 1e-9, so a point they skip is one the full
-    /// evaluation would give zero.
+    /// evaluation would give zero. An environment reaches every receiver (never skipped).
     fn misses(&self, st: &LightState, poly: &[DVec3], n: DVec3, two_sided: bool) -> bool {
         let Some(&first) = poly.first() else {
             return true;
         };
         match self.kind {
+            LightKind::Environment => false,
             LightKind::Sun => !two_sided && st.direction.is_some_and(|d| n.dot(-d) < -1e-9),
             LightKind::Point | LightKind::Spot { .. } => {
                 let Some(p) = st.position else {
@@ -1572,6 +1579,18 @@ impl Transport {
         cast: &mut u64,
     ) -> [f64; 3] {
         let light = &self.lights[li];
+        if let LightKind::Environment = light.kind {
+            // E/π = L·V̄ per side; unoccluded (no snapshot: nothing to test) exactly L.
+            let Some(vis) = vis else {
+                let sides = if two_sided { 2.0 } else { 1.0 };
+                return st.rgb.map(|c| c * sides);
+            };
+            let mut v = self.sky_fraction(x, n, recv, vis, cast);
+            if two_sided {
+                v += self.sky_fraction(x, -n, recv, vis, cast);
+            }
+            return st.rgb.map(|c| c * v);
+        }
         let found = light.gathered_from(st, x, n, self.far).or_else(|| {
             if two_sided {
                 light.gathered_from(st, x, -n, self.far)
@@ -1594,10 +1613,56 @@ impl Transport {
         }
     }
 
+    /// The cosine-weighted unoccluded fraction V̄ of the hemisphere around n at x, the factor of
+    /// an environment light's gathered value E/π = L·V̄ (E = ∫ L V cosθ dω = π L V̄), estimated
+    /// with M = [`ENV_DIRECTIONS`] deterministic shadow rays (Malley's method): the unit disk
+    /// under the hemisphere is cut into [`ENV_RINGS`] rings of equal area in u = r² = sin²θ and
+    /// [`ENV_WEDGES`] equal wedges in φ; each of these M strata of equal cosine-weighted solid
+    /// angle (π/M of the disk) gets one direction, jittered inside it by a hash of x and n
+    /// (SplitMix64 of their bits and the stratum index), so that neighbouring points' patterns
+    /// differ and shadow edges do not band. The direction (r cosφ, r sinφ, √(1 − u)) in the
+    /// frame of n is traced from x to x + d·far, `recv`'s own face ignored; V̄ ≈ (visible)/M.
+    /// A stratum wholly visible or wholly hidden is exact, so the estimate is exactly 1 under an
+    /// open sky and exactly 0 when enclosed; only the N_b strata a shadow boundary crosses err,
+    /// each by at most 1/M and independently: |error| ≤ N_b/M, standard deviation ≤ √N_b/(2M).
+    /// A pure function of (x, n, geometry): the same whatever the thread count.
+    pub(crate) fn sky_fraction(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv: (u32, u32),
+        vis: &dyn VisibilityAt,
+        cast: &mut u64,
+    ) -> f64 {
+        let (t1, t2) = orthonormal_basis(n);
+        let mut seed = splitmix64(x.x.to_bits());
+        for v in [x.y, x.z, n.x, n.y, n.z] {
+            seed = splitmix64(seed ^ v.to_bits());
+        }
+        let unit = |h: u64| (h >> 11) as f64 / (1u64 << 53) as f64;
+        let mut visible = 0usize;
+        for i in 0..ENV_RINGS {
+            for j in 0..ENV_WEDGES {
+                let h = splitmix64(seed ^ (i * ENV_WEDGES + j) as u64);
+                let u = (i as f64 + unit(h)) / ENV_RINGS as f64;
+                let phi =
+                    std::f64::consts::TAU * (j as f64 + unit(splitmix64(h))) / ENV_WEDGES as f64;
+                let r = u.sqrt();
+                let d = t1 * (r * phi.cos()) + t2 * (r * phi.sin()) + n * (1.0 - u).sqrt();
+                if vis.visible(x, x + d * self.far, [recv, recv]) {
+                    visible += 1;
+                }
+            }
+        }
+        *cast += ENV_DIRECTIONS as u64;
+        visible as f64 / ENV_DIRECTIONS as f64
+    }
+
     /// The shaft containing every shadow ray from receiver `k` to light `li` during `iv`: from
     /// the receiver's swept box to the box of the light's positions over the interval (a point
     /// for a still point or spot light), or for a sun of fixed direction d to the receiver's box
-    /// moved by −d·far (where its rays end). None for a sun whose direction changes.
+    /// moved by −d·far (where its rays end). None for a sun whose direction changes, and for an
+    /// environment (its rays leave in every direction: no shaft culling).
     fn light_shaft(&self, h: &Hierarchy, k: ElemId, li: usize, iv: Interval) -> Option<Shaft> {
         let light = &self.lights[li];
         let span = self.span(iv);
@@ -1610,6 +1675,7 @@ impl Transport {
                 }
                 (recv.0 - *d * self.far, recv.1 - *d * self.far)
             }
+            LightKind::Environment => return None,
             LightKind::Point | LightKind::Spot { .. } => {
                 // Between frames the position is interpolated linearly: the frames bracketing
                 // the span bound it.
@@ -1731,12 +1797,19 @@ impl Transport {
             None
         };
         // Constant when the light, the receiver and everything that could come between them are
-        // still: no moving object may enter the shaft.
+        // still: no moving object may enter the shaft. An environment has no shaft: its rays
+        // leave in every direction, so it is constant on a static receiver when nothing in the
+        // scene moves.
+        let environment = matches!(self.lights[li].kind, LightKind::Environment);
         let constant = self.clock.fixed.is_some()
             || (wants_constant
-                && candidates
-                    .as_ref()
-                    .is_some_and(|c| self.all_move_with(&c.objects, None)));
+                && if environment {
+                    self.motions.iter().all(RigidMotion::is_static)
+                } else {
+                    candidates
+                        .as_ref()
+                        .is_some_and(|c| self.all_move_with(&c.objects, None))
+                });
         let occluders = if self.shaft_culling {
             candidates.as_ref()
         } else {
@@ -2648,6 +2721,29 @@ impl Transport {
             constant,
         }
     }
+}
+
+/// Rings (equal steps of u = sin²θ) of an environment light's stratified hemisphere
+/// ([`Transport::sky_fraction`]).
+pub const ENV_RINGS: usize = 8;
+/// Wedges (equal steps of φ) of an environment light's stratified hemisphere.
+pub const ENV_WEDGES: usize = 16;
+/// M, the shadow rays per receiver point and side of an environment light: 128, whose
+/// standard error on the unoccluded fraction is at most √N_b/(2M), about 2.2 % for a shadow
+/// boundary crossing every wedge once (N_b ≈ 2·16); each light-to-element transfer evaluates
+/// it at its quadrature and control points, which averages it further.
+pub const ENV_DIRECTIONS: usize = ENV_RINGS * ENV_WEDGES;
+
+/// Two unit vectors completing the unit `n` to a right-handed orthonormal frame (Duff et al.,
+/// "Building an orthonormal basis, revisited", 2017: continuous except across n.z = 0's sign).
+fn orthonormal_basis(n: DVec3) -> (DVec3, DVec3) {
+    let s = 1f64.copysign(n.z);
+    let a = -1.0 / (s + n.z);
+    let b = n.x * n.y * a;
+    (
+        DVec3::new(1.0 + s * n.x * n.x * a, s * b, -s * n.x),
+        DVec3::new(b, s + n.y * n.y * a, -n.y),
+    )
 }
 
 /// SplitMix64: a fixed, fast 64-bit mix for deterministic jitter.
