@@ -12,7 +12,11 @@ from space_time_radiosity.blender import compat
 
 
 def clear_scene() -> None:
-    """Delete every object and every data-block a test could compare."""
+    """Delete every object and every data-block a test could compare, and take the startup
+    file's world (a dim grey sky, baked as a light) off every scene: a test that wants one
+    sets it."""
+    for scene in bpy.data.scenes:
+        scene.world = None
     for ob in list(bpy.data.objects):
         bpy.data.objects.remove(ob)
     for coll in (

@@ -12,6 +12,7 @@ feature                                         4.2    4.5    5.0
 ``PATH_SUPPORTS_BLEND_RELATIVE`` path option    no     yes    yes
 Integer Math node (exact playback indices)      no     yes    yes
 new materials and worlds have a node tree       no     no     yes
+``use_nodes`` deprecated (nodes always used)    no     no     yes
 layered Actions (slots, channelbags)            no     yes    yes
 ``Action.fcurves`` (legacy, removed in 5.0)     yes    yes    no
 light ``exposure``, ``use_temperature``         no     yes    yes
@@ -37,6 +38,7 @@ __all__ = [
     "node_tree",
     "path_options",
     "playback_value_limit",
+    "world_uses_nodes",
 ]
 
 #: Without the Integer Math node the playback index frame · corners + corner is computed in
@@ -81,6 +83,20 @@ def node_tree(idb: bpy.types.Material | bpy.types.World) -> bpy.types.NodeTree:
         idb.use_nodes = True
         nt = idb.node_tree
     return nt
+
+
+def world_uses_nodes(world: bpy.types.World) -> bool:
+    """Whether the world renders with its node tree (else with its flat ``color``).
+
+    Before 5.0 a world without ``use_nodes`` renders ``world.color`` even if it has a node
+    tree; 5.0 deprecates ``use_nodes`` (reading it warns) and always uses the node tree.
+    """
+    if world.node_tree is None:
+        return False
+    prop = bpy.types.World.bl_rna.properties.get("use_nodes")
+    if prop is None or getattr(prop, "is_deprecated", False):
+        return True
+    return bool(world.use_nodes)
 
 
 def action_fcurves(anim_data: bpy.types.AnimData | None) -> Iterable[bpy.types.FCurve]:

@@ -60,11 +60,14 @@ class ExportedMesh:
 
 @dataclass
 class ExportedLight:
-    """A point, spot or sun light, sampled per frame.
+    """A point, spot, sun or world light, sampled per frame.
 
-    ``kind`` is ``POINT``, ``SPOT`` or ``SUN``.  ``position`` (N, 3) world space (unused for
-    suns), ``direction`` (N, 3) unit vector the light points along (Blender's local −Z),
-    ``color`` (N, 3) per-channel tint, ``intensity`` (N,) W/sr for point/spot, W/m² for sun.
+    ``kind`` is ``POINT``, ``SPOT``, ``SUN`` or ``WORLD`` (the world's background: a uniform
+    sky at infinity).  ``position`` (N, 3) world space (unused for suns and the world),
+    ``direction`` (N, 3) unit vector the light points along (Blender's local −Z; unused for
+    points and the world), ``color`` (N, 3) per-channel tint, ``intensity`` (N,) W/sr for
+    point/spot, W/m² for sun; for the world ``color`` × ``intensity`` is the sky's radiance
+    (W·sr⁻¹·m⁻², the Background node's Color × Strength).
     """
 
     name: str
@@ -115,11 +118,12 @@ class ExportedScene:
             if not (np.isfinite(m.emission).all() and (m.emission >= 0.0).all()):
                 raise ExportError(f"{kind} '{m.name}' has negative or non-finite emission")
         for light in self.lights:
-            # A point light has no direction and a sun no position: those are not checked.
+            # A point light has no direction, a sun no position, the world neither: those are
+            # not checked.
             arrays = {"color": light.color, "power": light.intensity}
-            if light.kind != "SUN":
+            if light.kind in {"POINT", "SPOT"}:
                 arrays["position"] = light.position
-            if light.kind != "POINT":
+            if light.kind in {"SPOT", "SUN"}:
                 arrays["direction"] = light.direction
             for what, arr in arrays.items():
                 bad = ~np.isfinite(np.asarray(arr, dtype=np.float64).reshape(n, -1)).all(axis=1)
@@ -164,6 +168,8 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
             scene.add_spot_light(light.name, pos, direction, color, intensity, light.cone_angle, light.blend)
         elif light.kind == "SUN":
             scene.add_sun_light(light.name, direction, color, intensity)
+        elif light.kind == "WORLD":
+            scene.add_environment_light(light.name, color, intensity)
         else:
             raise ExportError(f"light '{light.name}': unsupported kind {light.kind}")
     return scene, indices
