@@ -1634,28 +1634,85 @@ impl Transport {
         vis: &dyn VisibilityAt,
         cast: &mut u64,
     ) -> f64 {
-        let (t1, t2) = orthonormal_basis(n);
-        let mut seed = splitmix64(x.x.to_bits());
-        for v in [x.y, x.z, n.x, n.y, n.z] {
-            seed = splitmix64(seed ^ v.to_bits());
-        }
-        let unit = |h: u64| (h >> 11) as f64 / (1u64 << 53) as f64;
         let mut visible = 0usize;
-        for i in 0..ENV_RINGS {
-            for j in 0..ENV_WEDGES {
-                let h = splitmix64(seed ^ (i * ENV_WEDGES + j) as u64);
-                let u = (i as f64 + unit(h)) / ENV_RINGS as f64;
-                let phi =
-                    std::f64::consts::TAU * (j as f64 + unit(splitmix64(h))) / ENV_WEDGES as f64;
-                let r = u.sqrt();
-                let d = t1 * (r * phi.cos()) + t2 * (r * phi.sin()) + n * (1.0 - u).sqrt();
-                if vis.visible(x, x + d * self.far, [recv, recv]) {
-                    visible += 1;
-                }
+        for (_, d) in SkyDirections::new(x, n) {
+            if vis.visible(x, x + d * self.far, [recv, recv]) {
+                visible += 1;
             }
         }
         *cast += ENV_DIRECTIONS as u64;
         visible as f64 / ENV_DIRECTIONS as f64
+    }
+
+    /// [`Self::sky_fraction`] for a static receiver in a scene with moving objects, the same
+    /// value bit for bit: a ray is visible when neither the static objects nor the moving ones
+    /// block it, and the static verdicts of a static point's rays are the same at every time,
+    /// so they are cast once per point and side (kept in `memo` as a mask of the M strata) and
+    /// only the rays they leave visible are tested against the moving objects at t (`moving`,
+    /// a snapshot of them at t; None: nothing moving to test).
+    fn sky_fraction_memo(
+        &self,
+        x: DVec3,
+        n: DVec3,
+        recv: (u32, u32),
+        memo: &SkyMemo<'_>,
+        moving: Option<&dyn VisibilityAt>,
+        cast: &mut u64,
+    ) -> f64 {
+        let key = [x, n].map(|v| [v.x, v.y, v.z].map(f64::to_bits));
+        let found = memo
+            .masks
+            .borrow()
+            .iter()
+            .find(|(k, _)| *k == key)
+            .map(|e| e.1);
+        let mask = found.unwrap_or_else(|| {
+            let mut mask = 0u128;
+            for (k, d) in SkyDirections::new(x, n) {
+                let clear = memo
+                    .statics
+                    .as_ref()
+                    .is_none_or(|s| s.visible(x, x + d * self.far, [recv, recv]));
+                mask |= u128::from(clear) << k;
+            }
+            *cast += ENV_DIRECTIONS as u64;
+            memo.masks.borrow_mut().push((key, mask));
+            mask
+        });
+        let Some(moving) = moving else {
+            return mask.count_ones() as f64 / ENV_DIRECTIONS as f64;
+        };
+        let mut visible = 0usize;
+        for (k, d) in SkyDirections::new(x, n) {
+            if mask >> k & 1 == 1 {
+                *cast += 1;
+                if moving.visible(x, x + d * self.far, [recv, recv]) {
+                    visible += 1;
+                }
+            }
+        }
+        visible as f64 / ENV_DIRECTIONS as f64
+    }
+
+    /// An environment light's gathered value L·V̄ (both sides for `two_sided`) through the
+    /// static-verdict memo ([`Self::sky_fraction_memo`]).
+    #[allow(clippy::too_many_arguments)]
+    fn sky_with_memo(
+        &self,
+        st: &LightState,
+        x: DVec3,
+        n: DVec3,
+        recv: (u32, u32),
+        two_sided: bool,
+        memo: &SkyMemo<'_>,
+        moving: Option<&dyn VisibilityAt>,
+        cast: &mut u64,
+    ) -> [f64; 3] {
+        let mut v = self.sky_fraction_memo(x, n, recv, memo, moving, cast);
+        if two_sided {
+            v += self.sky_fraction_memo(x, -n, recv, memo, moving, cast);
+        }
+        st.rgb.map(|c| c * v)
     }
 
     /// The shaft containing every shadow ray from receiver `k` to light `li` during `iv`: from
@@ -1815,6 +1872,18 @@ impl Transport {
         } else {
             None
         };
+        // An environment on a static receiver that is not constant (something moves, or the
+        // sky's colour does): the rays' static verdicts are cast once (with culling on, like
+        // the other savings; the values are the same either way).
+        let sky_memo = (environment && static_recv && !constant && self.shaft_culling).then(|| {
+            let (statics, moving): (Vec<u32>, Vec<u32>) = (0..self.objects.len() as u32)
+                .partition(|&o| self.motions[self.objects[o as usize].motion as usize].is_static());
+            SkyMemo {
+                statics: self.visibility.at_listed(0.0, &statics),
+                moving,
+                masks: std::cell::RefCell::new(Vec::new()),
+            }
+        });
         let cast = std::cell::Cell::new(0u64);
         let eval_mean = |t: f64| -> [f64; 3] {
             let mut acc = [0.0; 3];
@@ -1826,7 +1895,10 @@ impl Transport {
             if self.lights[li].misses(&st, &poly[..count], f.normal, p.two_sided) {
                 return acc;
             }
-            let vis = self.snapshot(t, occluders);
+            let vis = match &sky_memo {
+                Some(m) => self.visibility.at_listed(t, &m.moving),
+                None => self.snapshot(t, occluders),
+            };
             let mut n_cast = 0;
             // A point or spot light's irradiance varies over the receiver on the scale of its
             // distance to the receiver's plane: cells no larger than twice that distance (a
@@ -1836,16 +1908,28 @@ impl Transport {
                 .position
                 .map_or(f64::INFINITY, |q| f.normal.dot(q - poly[0]).abs());
             for (x, w) in self.receiver_points(&f, &ek.region, dist, false) {
-                let v = self.light_with(
-                    li,
-                    &st,
-                    x,
-                    f.normal,
-                    recv,
-                    p.two_sided,
-                    vis.as_deref(),
-                    &mut n_cast,
-                );
+                let v = match &sky_memo {
+                    Some(m) => self.sky_with_memo(
+                        &st,
+                        x,
+                        f.normal,
+                        recv,
+                        p.two_sided,
+                        m,
+                        vis.as_deref(),
+                        &mut n_cast,
+                    ),
+                    None => self.light_with(
+                        li,
+                        &st,
+                        x,
+                        f.normal,
+                        recv,
+                        p.two_sided,
+                        vis.as_deref(),
+                        &mut n_cast,
+                    ),
+                };
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
@@ -1886,15 +1970,25 @@ impl Transport {
             let st = self.lights[li]
                 .state(t, self.clock.fps)
                 .filter(|st| !self.lights[li].misses(st, &poly[..count], f.normal, p.two_sided));
-            let vis = if st.is_some() {
-                self.snapshot(t, occluders)
-            } else {
-                None
+            let vis = match (&st, &sky_memo) {
+                (None, _) => None,
+                (Some(_), Some(m)) => self.visibility.at_listed(t, &m.moving),
+                (Some(_), None) => self.snapshot(t, occluders),
             };
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = st.as_ref().map_or([0.0; 3], |st| {
-                    self.light_with(
+                let d = st.as_ref().map_or([0.0; 3], |st| match &sky_memo {
+                    Some(m) => self.sky_with_memo(
+                        st,
+                        x,
+                        f.normal,
+                        recv,
+                        p.two_sided,
+                        m,
+                        vis.as_deref(),
+                        &mut n_cast,
+                    ),
+                    None => self.light_with(
                         li,
                         st,
                         x,
@@ -1903,7 +1997,7 @@ impl Transport {
                         p.two_sided,
                         vis.as_deref(),
                         &mut n_cast,
-                    )
+                    ),
                 });
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
@@ -2733,6 +2827,64 @@ pub const ENV_WEDGES: usize = 16;
 /// boundary crossing every wedge once (N_b ≈ 2·16); each light-to-element transfer evaluates
 /// it at its quadrature and control points, which averages it further.
 pub const ENV_DIRECTIONS: usize = ENV_RINGS * ENV_WEDGES;
+
+/// The M directions of [`Transport::sky_fraction`] at point x with normal n, with their
+/// stratum index k = ring·[`ENV_WEDGES`] + wedge: u = (ring + ξ₁)/R, φ = 2π(wedge + ξ₂)/W,
+/// ω = (√u cosφ, √u sinφ, √(1 − u)) in the frame of n, ξ₁, ξ₂ from SplitMix64 of the bits of
+/// x, n and k.
+struct SkyDirections {
+    seed: u64,
+    frame: (DVec3, DVec3, DVec3),
+    k: usize,
+}
+
+impl SkyDirections {
+    fn new(x: DVec3, n: DVec3) -> Self {
+        let (t1, t2) = orthonormal_basis(n);
+        let mut seed = splitmix64(x.x.to_bits());
+        for v in [x.y, x.z, n.x, n.y, n.z] {
+            seed = splitmix64(seed ^ v.to_bits());
+        }
+        SkyDirections {
+            seed,
+            frame: (t1, t2, n),
+            k: 0,
+        }
+    }
+}
+
+impl Iterator for SkyDirections {
+    type Item = (usize, DVec3);
+    fn next(&mut self) -> Option<(usize, DVec3)> {
+        let k = self.k;
+        if k >= ENV_DIRECTIONS {
+            return None;
+        }
+        self.k += 1;
+        let unit = |h: u64| (h >> 11) as f64 / (1u64 << 53) as f64;
+        let (i, j) = (k / ENV_WEDGES, k % ENV_WEDGES);
+        let h = splitmix64(self.seed ^ k as u64);
+        let u = (i as f64 + unit(h)) / ENV_RINGS as f64;
+        let phi = std::f64::consts::TAU * (j as f64 + unit(splitmix64(h))) / ENV_WEDGES as f64;
+        let r = u.sqrt();
+        let (t1, t2, n) = self.frame;
+        Some((
+            k,
+            t1 * (r * phi.cos()) + t2 * (r * phi.sin()) + n * (1.0 - u).sqrt(),
+        ))
+    }
+}
+
+/// One environment link's static-geometry verdicts ([`Transport::sky_fraction_memo`]): a
+/// snapshot of the static objects, the moving objects, and per (point, normal) bits the mask
+/// of the strata the static objects leave open.
+struct SkyMemo<'a> {
+    statics: Option<Box<dyn VisibilityAt + 'a>>,
+    moving: Vec<u32>,
+    masks: std::cell::RefCell<Vec<([[u64; 3]; 2], u128)>>,
+}
+
+const _: () = assert!(ENV_DIRECTIONS <= 128, "the static-verdict mask is a u128");
 
 /// Two unit vectors completing the unit `n` to a right-handed orthonormal frame (Duff et al.,
 /// "Building an orthonormal basis, revisited", 2017: continuous except across n.z = 0's sign).

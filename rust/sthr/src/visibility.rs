@@ -633,6 +633,19 @@ impl SceneVisibility {
         }))
     }
 
+    /// A snapshot at time t that tests only the given objects, all of them (no shaft: rays
+    /// that may go anywhere, an environment light's). None for no object.
+    #[must_use]
+    pub fn at_listed(&self, t: f64, objects: &[u32]) -> Option<Box<dyn VisibilityAt + '_>> {
+        if objects.is_empty() {
+            return None;
+        }
+        Some(Box::new(Snapshot {
+            owner: self,
+            frames: objects.iter().map(|&o| self.frame_at(o, t)).collect(),
+        }))
+    }
+
     /// object_from_world at t and the padded world box at t of object `o`.
     fn frame_at(&self, o: u32, t: f64) -> (u32, DAffine3, DVec3, DVec3) {
         let (_, m, lo, hi) = &self.objects[o as usize];

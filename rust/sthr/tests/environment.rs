@@ -388,3 +388,76 @@ fn environment_validates_without_position_or_direction() {
     assert!(json.contains(r#""type":"environment""#), "{json}");
     assert_eq!(Scene::from_json(&json).expect("parse"), scene);
 }
+
+/// A box sliding over a floor under a sky: the floor's sky links are not constant (something
+/// moves), and with culling on their static verdicts are cast once and only the moving box is
+/// tested per time. The result is the same bit for bit as with every ray tested against
+/// everything (culling off), and the box's shadow moves with it: the floor under the box's
+/// start is darker at the first frame than at the last.
+#[test]
+fn moving_occluder_under_a_sky_is_the_same_with_and_without_culling() {
+    let frames = 8;
+    let mut scene = Scene::new(1, frames, 24.0);
+    scene.add_object(
+        "floor",
+        square(0.0, 4, true),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let path = (0..frames)
+        .map(|i| sthr::scene::translation(-0.5 + i as f64 / (frames - 1) as f64, 0.0, 0.0))
+        .collect();
+    scene.add_object(
+        "box",
+        box_mesh([-0.25, -0.25, 0.1], [0.25, 0.25, 0.6], false),
+        [0.5; 3],
+        [0.0; 3],
+        path,
+    );
+    scene.add_light(sky([1.0; 3], vec![1.0]));
+    let on = solve(&scene, &Settings::default(), &Progress::new()).expect("solve");
+    let off = solve(
+        &scene,
+        &Settings {
+            shaft_culling: false,
+            ..Settings::default()
+        },
+        &Progress::new(),
+    )
+    .expect("solve");
+    for o in 0..2 {
+        assert_eq!(on.corner_radiance(o), off.corner_radiance(o), "object {o}");
+    }
+    eprintln!(
+        "rays with the static memo {}, without {}; {:.2} s vs {:.2} s",
+        on.stats.shadow_rays,
+        off.stats.shadow_rays,
+        on.stats.total_seconds,
+        off.stats.total_seconds
+    );
+    // The floor's vertex at (−0.5, 0): under the box at frame 0, in the open at the last.
+    let s = sthr::scenes::grid_mesh(
+        [
+            [-1.0, -1.0, 0.0],
+            [1.0, -1.0, 0.0],
+            [1.0, 1.0, 0.0],
+            [-1.0, 1.0, 0.0],
+        ],
+        4,
+    );
+    let v = s
+        .positions
+        .iter()
+        .position(|p| (p[0] + 0.5).abs() < 1e-12 && p[1].abs() < 1e-12)
+        .expect("vertex");
+    let corner = s
+        .face_indices
+        .iter()
+        .position(|&i| i as usize == v)
+        .expect("corner");
+    let corners = on.corner_count(0);
+    let rad = on.corner_radiance(0);
+    let (first, last) = (rad[corner * 3], rad[((frames - 1) * corners + corner) * 3]);
+    assert!(first < 0.8 * last, "shadow did not move: {first} vs {last}");
+}
