@@ -144,3 +144,21 @@ def test_scene_snapshot_is_independent(box_arrays, identity):
 def test_repr(box_scene):
     assert "frame_count=3" in repr(box_scene)
     assert "objects=1" in repr(box_scene)
+
+
+def test_environment_light(identity):
+    """A one-sided plane (ρ = 0.5) under a sky of radiance colour × intensity bakes to ρ·L at
+    every corner and frame (an open hemisphere: every shadow ray escapes, no sampling error)."""
+    scene = sthr.Scene(frame_start=1, frame_count=2, fps=24.0)
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)
+    scene.add_object("Plane", v, np.array([4], np.uint32), np.array([0, 1, 2, 3], np.uint32),
+                     np.full((1, 3), 0.5), np.zeros((1, 3)), identity)
+    assert scene.add_environment_light("World", (0.8, 0.6, 0.4), [1.0, 1.0]) == 0
+    assert json.loads(scene.to_json())["lights"][0]["kind"] == {"type": "environment"}
+    rgb = sthr.solve(scene, sthr.Settings()).corner_radiance(0)
+    np.testing.assert_allclose(rgb, np.broadcast_to(0.5 * np.array([0.8, 0.6, 0.4]), rgb.shape), rtol=1e-6)
+    with pytest.raises(sthr.InvalidSceneError):
+        bad = sthr.Scene(frame_start=1, frame_count=2, fps=24.0)
+        bad.add_object("Plane", v, np.array([4], np.uint32), np.array([0, 1, 2, 3], np.uint32),
+                       np.full((1, 3), 0.5), np.zeros((1, 3)), identity)
+        bad.add_environment_light("World", (1, 1, 1), [1.0, 2.0, 3.0])  # 3 values for 2 frames
