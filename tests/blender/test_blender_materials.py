@@ -292,9 +292,13 @@ def test_report_groups_by_first_subject():
         "material 'M': its diffuse colour changes",
         "object 'A': emission changes in colour",
         "the scene is lit only by nothing",
+        "'Sheet' deforms over frames 3–5: baked rigid in its pose at frame 1",
+        "sun 'Sun': its angle 5.73° is ignored",
     ]
     assert report.group(lines) == [
         ("Object 'A'", [lines[0], lines[2]]),
         ("Material 'M'", [lines[1]]),
         ("Scene", [lines[3]]),
+        ("'Sheet'", [lines[4]]),
+        ("Sun 'Sun'", [lines[5]]),
     ]

@@ -1,9 +1,9 @@
 """The bake report: what a bake approximated or left out, grouped by what it is about (no bpy).
 
-Every export and solver warning names what it is about as ``object 'X'``, ``material 'M'``,
-``light 'L'`` or ``world 'W'``; the report groups the lines under the first such name, in the
-order they first appear, so the panel can show them per object (and per material, light,
-world).  Lines that name nothing go under "Scene".
+Every export and solver warning names what it is about in quotes, mostly with its kind before
+it (``object 'X'``, ``material 'M'``, ``sun 'S'``, ``world 'W'``); the report groups the lines
+under the first name, in the order they first appear, so the panel can show them per object
+(and per material, light, world).  Lines that name nothing go under "Scene".
 """
 
 from __future__ import annotations
@@ -13,7 +13,12 @@ import re
 
 __all__ = ["group", "to_json", "from_json"]
 
-_SUBJECT = re.compile(r"\b(object|material|light|world|area light|collection)s? '([^']*)'")
+#: The first quoted name of a line, and the word before it when that says what it is.
+_SUBJECT = re.compile(r"(?:\b([a-z]+(?: light)?)s? )?'([^']*)'")
+_KINDS = {
+    "object", "material", "light", "area light", "point light", "spot light", "sun light", "sun",
+    "spot", "world", "collection", "text", "curve", "surface", "metaball", "instance",
+}
 
 
 def group(warnings: list[str]) -> list[tuple[str, list[str]]]:
@@ -22,7 +27,12 @@ def group(warnings: list[str]) -> list[tuple[str, list[str]]]:
     lines: dict[str, list[str]] = {}
     for w in warnings:
         m = _SUBJECT.search(w)
-        subject = f"{m.group(1).capitalize()} '{m.group(2)}'" if m else "Scene"
+        if m is None:
+            subject = "Scene"
+        elif m.group(1) in _KINDS:
+            subject = f"{m.group(1).capitalize()} '{m.group(2)}'"
+        else:
+            subject = f"'{m.group(2)}'"
         if subject not in lines:
             order.append(subject)
             lines[subject] = []
