@@ -114,10 +114,22 @@ def test_closed_room_gets_nothing_from_a_bright_world(empty_scene):
     assert bpy.ops.sthr.bake() == {"FINISHED"}
     dark = read_radiance(room, 1)
     world("Bright", colour=(1.0, 1.0, 1.0), strength=50.0)
+    # Everything inside the closed room: the world is not solved at all, and the note says why.
+    prepared = operators._prepare(bpy.context)
+    assert world_lights(prepared) == []
+    assert any("world 'Bright' is not solved" in w and "'Room'" in w for w in prepared.exported.warnings)
+    assert bpy.ops.sthr.bake() == {"FINISHED"}
+    np.testing.assert_allclose(read_radiance(room, 1), dark, rtol=RTOL, atol=0.0)
+    # A black plane outside the room (black, so that the ε scale, the brightest first bounce,
+    # stays the room's): the world is solved, and still nothing enters.
+    verts = np.array([[-1, -1, 10], [1, -1, 10], [1, 1, 10], [-1, 1, 10]], np.float64)
+    outside = mesh_object("Outside", verts, np.array([4]), np.array([0, 1, 2, 3]))
+    outside.data.materials.append(diffuse_material("Black", (0.0, 0.0, 0.0)))
     prepared = operators._prepare(bpy.context)
     assert len(world_lights(prepared)) == 1
     # The lamp inside keeps the room receiving on its inside only.
-    assert not prepared.exported.meshes[0].two_sided and not prepared.exported.meshes[0].flip_normals
+    room_mesh = next(m for m in prepared.exported.meshes if m.name == "Room")
+    assert not room_mesh.two_sided and not room_mesh.flip_normals
     assert bpy.ops.sthr.bake() == {"FINISHED"}
     lit = read_radiance(room, 1)
     assert dark.max() > 0.1

@@ -732,6 +732,16 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
     out.warnings.extend(
         sides.choose_sides(out.meshes, np.array(light_points).reshape(-1, 3), settings.surfaces, suns)
     )
+    world = next((lt for lt in out.lights if lt.kind == "WORLD"), None)
+    if world is not None:
+        room = sides.enclosing_mesh(out.meshes)
+        if room is not None:
+            # Its 128 shadow rays per point would all be blocked.
+            out.lights.remove(world)
+            out.warnings.append(
+                f"world '{world.name}' is not solved: every object is inside the closed '{room}', "
+                "which receives light on its inside only, so no light from the world reaches them"
+            )
     _warn_two_sided_under_world(out)
     return out
 

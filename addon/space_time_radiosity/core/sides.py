@@ -254,3 +254,39 @@ def _emitter_points(m, limit: int = 64) -> np.ndarray:
     starts = np.cumsum(sizes) - sizes
     world = _world_vertices(m)
     return np.array([world[idx[starts[f] : starts[f] + sizes[f]]].mean(axis=0) for f in faces])
+
+
+def enclosing_mesh(meshes: Sequence) -> str | None:
+    """The name of a closed mesh that receives light only on its inside and holds every other
+    mesh (every corner of their world bounding boxes, at every frame), or ``None``.
+
+    Light from infinity (the World) cannot reach any receiving side of such a scene, so it need
+    not be solved (run after :func:`choose_sides`)."""
+    for m in meshes:
+        if getattr(m, "is_light", False) or m.two_sided:
+            continue
+        shape = closure(m.vertices, m.face_sizes, m.face_indices)
+        if not shape.oriented_closed:
+            continue
+        receives_inside = shape.outward == bool(m.flip_normals)
+        if not receives_inside:
+            continue
+        w = np.asarray(m.world_from_object, dtype=np.float64)
+        if w.ndim == 3 and len(w) > 1 and not np.allclose(w, w[0]):
+            continue  # a moving room: not worth the test
+        points = [_box_corners_over_frames(o) for o in meshes if o is not m]
+        pts = np.concatenate(points) if points else np.zeros((0, 3))
+        if len(pts) == 0 or points_inside(_world_vertices(m), m.face_sizes, m.face_indices, pts).all():
+            return m.name
+    return None
+
+
+def _box_corners_over_frames(m) -> np.ndarray:
+    """The corners of an object's world bounding box at every frame."""
+    v = np.asarray(m.vertices, dtype=np.float64)
+    if len(v) == 0:
+        return np.zeros((0, 3))
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    w = np.asarray(m.world_from_object, dtype=np.float64).reshape(-1, 4, 4)
+    return np.einsum("fij,cj->fci", w[:, :3, :3], corners).reshape(-1, 3) + np.repeat(w[:, :3, 3], 8, axis=0)
