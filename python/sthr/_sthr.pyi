@@ -93,8 +93,9 @@ class Scene:
         position: npt.ArrayLike,
         color: npt.ArrayLike,
         intensity: npt.ArrayLike | float,
+        radius: float = 0.0,
     ) -> int:
-        """Add a point light (intensity in W/sr); returns its index."""
+        """Add a point light (intensity in W/sr; radius in m: a sphere, soft shadows); returns its index."""
     def add_spot_light(
         self,
         name: str,
@@ -104,6 +105,7 @@ class Scene:
         intensity: npt.ArrayLike | float,
         cone_angle: float,
         blend: float = 0.0,
+        radius: float = 0.0,
     ) -> int:
         """Add a spot light (full cone angle in radians, blend in [0,1]); returns its index."""
     def add_sun_light(

@@ -273,8 +273,12 @@ def test_light_details_are_warned(empty_scene):
     _ground()
     point = _lamp("Soft")
     point.data.shadow_soft_size = 0.25
+    if hasattr(point.data, "use_soft_falloff"):
+        point.data.use_soft_falloff = True
     spot = _lamp("Spot", "SPOT", location=(1.0, 0.0, 3.0))
     spot.data.shadow_soft_size = 0.1
+    if hasattr(spot.data, "use_soft_falloff"):
+        spot.data.use_soft_falloff = False
     sun = _lamp("Sun", "SUN")
     sun.data.angle = 0.1
     area = _lamp("Panel", "AREA", location=(0.0, 1.0, 3.0))
@@ -285,8 +289,12 @@ def test_light_details_are_warned(empty_scene):
     linked.light_linking.receiver_collection = bpy.data.collections.new("Receivers")
     ex = _export()
     w = ex.warnings
-    assert _warned(w, "light 'Soft'", "radius 0.25 m", "treated as a point (hard shadows)")
-    assert _warned(w, "light 'Spot'", "radius 0.1 m")
+    # The radius is followed (soft shadows); Blender's soft falloff is not, and is named.
+    if hasattr(point.data, "use_soft_falloff"):
+        assert _warned(w, "light 'Soft'", "soft falloff is not followed", "radius 0.25 m")
+    assert not _warned(w, "light 'Spot'", "radius")
+    radii = {lt.name: lt.radius for lt in ex.lights}
+    assert radii["Soft"] == pytest.approx(0.25) and radii["Spot"] == pytest.approx(0.1)
     assert _warned(w, "sun 'Sun'", "angle 5.73°")
     assert _warned(w, "area light 'Panel'", "spread 90°")
     assert _warned(w, "light 'NoShadow' casts no shadows")

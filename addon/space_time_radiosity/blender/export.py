@@ -517,11 +517,10 @@ def _light_detail_warnings(lob: bpy.types.Object) -> list[str]:
     disks and ellipses are followed)."""
     light = lob.data
     out = []
-    if light.type in {"POINT", "SPOT"} and light.shadow_soft_size > 0.0:
-        soft = " and its soft falloff" if getattr(light, "use_soft_falloff", False) else ""
+    if light.type in {"POINT", "SPOT"} and light.shadow_soft_size > 0.0 and getattr(light, "use_soft_falloff", False):
         out.append(
-            f"light '{lob.name}': radius {light.shadow_soft_size:g} m{soft} is ignored: treated as a point "
-            "(hard shadows)"
+            f"light '{lob.name}': its soft falloff is not followed: the bake treats it as a uniformly emitting "
+            f"sphere of radius {light.shadow_soft_size:g} m (soft shadows followed; the two differ only close to it)"
         )
     if light.type == "SUN" and light.angle > 0.0:
         out.append(
@@ -703,6 +702,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
                     intensity=power / (4.0 * math.pi),
                     cone_angle=float(getattr(light, "spot_size", 0.0)),
                     blend=float(getattr(light, "spot_blend", 0.0)),
+                    radius=float(light.shadow_soft_size),
                 )
             )
         elif light.type == "SUN":

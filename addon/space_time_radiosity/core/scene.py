@@ -88,6 +88,8 @@ class ExportedLight:
     intensity: np.ndarray
     cone_angle: float = 0.0
     blend: float = 0.0
+    #: Sphere radius (m) of a point or spot light: soft shadows.
+    radius: float = 0.0
 
 
 @dataclass
@@ -178,9 +180,11 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
         color = np.ascontiguousarray(light.color, dtype=np.float64)
         intensity = np.ascontiguousarray(light.intensity, dtype=np.float64)
         if light.kind == "POINT":
-            scene.add_point_light(light.name, pos, color, intensity)
+            scene.add_point_light(light.name, pos, color, intensity, radius=light.radius)
         elif light.kind == "SPOT":
-            scene.add_spot_light(light.name, pos, direction, color, intensity, light.cone_angle, light.blend)
+            scene.add_spot_light(
+                light.name, pos, direction, color, intensity, light.cone_angle, light.blend, radius=light.radius
+            )
         elif light.kind == "SUN":
             scene.add_sun_light(light.name, direction, color, intensity)
         elif light.kind == "WORLD":

@@ -191,7 +191,9 @@ impl PyScene {
     }
 
     /// Add an isotropic point light and return its index. ``position`` and ``color`` are (3,)
-    /// or (N, 3) per frame; ``intensity`` (W/sr) is a float or (N,) per frame.
+    /// or (N, 3) per frame; ``intensity`` (W/sr) is a float or (N,) per frame; ``radius`` (m)
+    /// makes it a sphere with soft shadows (Blender's Radius).
+    #[pyo3(signature = (name, position, color, intensity, radius = 0.0))]
     fn add_point_light(
         &self,
         py: Python<'_>,
@@ -199,6 +201,7 @@ impl PyScene {
         position: &Bound<'_, PyAny>,
         color: &Bound<'_, PyAny>,
         intensity: &Bound<'_, PyAny>,
+        radius: f64,
     ) -> PyResult<usize> {
         let owner = format!("light '{name}'");
         let light = sthr::Light {
@@ -208,14 +211,16 @@ impl PyScene {
             color: rows3(color, &owner, "color", true)?,
             intensity: scalar_track(intensity, &owner, "intensity")?,
             name,
+            radius,
         };
         self.push_light(py, light)
     }
 
     /// Add a spot light and return its index. ``position``, ``direction`` (where it points) and
     /// ``color`` are (3,) or (N, 3); ``intensity`` (W/sr) a float or (N,); ``cone_angle`` is
-    /// the full opening angle in radians (Blender's spot_size); ``blend`` in [0, 1].
-    #[pyo3(signature = (name, position, direction, color, intensity, cone_angle, blend = 0.0))]
+    /// the full opening angle in radians (Blender's spot_size); ``blend`` in [0, 1]; ``radius``
+    /// (m) makes it a sphere with soft shadows (Blender's Radius).
+    #[pyo3(signature = (name, position, direction, color, intensity, cone_angle, blend = 0.0, radius = 0.0))]
     fn add_spot_light(
         &self,
         py: Python<'_>,
@@ -226,6 +231,7 @@ impl PyScene {
         intensity: &Bound<'_, PyAny>,
         cone_angle: f64,
         blend: f64,
+        radius: f64,
     ) -> PyResult<usize> {
         let owner = format!("light '{name}'");
         let light = sthr::Light {
@@ -235,6 +241,7 @@ impl PyScene {
             color: rows3(color, &owner, "color", true)?,
             intensity: scalar_track(intensity, &owner, "intensity")?,
             name,
+            radius,
         };
         self.push_light(py, light)
     }
@@ -257,6 +264,7 @@ impl PyScene {
             color: rows3(color, &owner, "color", true)?,
             intensity: scalar_track(intensity, &owner, "intensity")?,
             name,
+            radius: 0.0,
         };
         self.push_light(py, light)
     }
@@ -282,6 +290,7 @@ impl PyScene {
             color: rows3(color, &owner, "color", true)?,
             intensity: scalar_track(intensity, &owner, "intensity")?,
             name,
+            radius: 0.0,
         };
         self.push_light(py, light)
     }

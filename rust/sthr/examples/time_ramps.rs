@@ -66,6 +66,7 @@ fn main() {
         };
         scene.add_light(Light {
             name: "lamp".into(),
+            radius: 0.0,
             kind,
             position: vec![[0.5, 0.5, 0.9]],
             direction: vec![[0.1, 0.2, -1.0]],

@@ -52,3 +52,4 @@ pub use scene::{FrameRange, Light, LightKind, Mesh, Object, Scene, ValidationRep
 pub use settings::{Method, Settings};
 pub use solve::solve;
 pub use stats::Stats;
+pub use transport::SPHERE_RAYS;

@@ -183,6 +183,18 @@ pub struct Light {
     pub color: Vec<[f64; 3]>,
     /// Intensity per frame: W/sr (point, spot), W/m² (sun) or W·sr⁻¹·m⁻² (environment).
     pub intensity: Vec<f64>,
+    /// Radius (m) of a point or spot light's sphere (Blender's Radius, `shadow_soft_size`):
+    /// its shadows are soft. A uniformly emitting sphere lights a point that sees all of it as
+    /// its centre would (E = I cosθ / r²), so the radius changes only the visibility: the
+    /// fraction of the sphere's disk, seen from the receiver, that no geometry hides
+    /// ([`crate::transport`]'s soft shadow rays). 0 (the default): a point.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub radius: f64,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// A whole scene: what one solve works on.
@@ -909,6 +921,12 @@ fn validate_light(light: &Light, fr: FrameRange) -> Result<()> {
     }
     if light.color.is_empty() || light.intensity.is_empty() {
         return Err(bad("needs a colour and an intensity".into()));
+    }
+    if !(light.radius.is_finite() && (0.0..=MAX_COORDINATE).contains(&light.radius)) {
+        return Err(bad(format!(
+            "radius {} must be finite and ≥ 0",
+            light.radius
+        )));
     }
     for (what, len) in [
         ("position", light.position.len()),

@@ -443,6 +443,7 @@ pub(crate) fn spots_lights(s: &mut Scene, frames: usize, period: f64) {
             .collect();
         s.add_light(Light {
             name: format!("spot_{i}"),
+            radius: 0.0,
             kind: LightKind::Spot {
                 cone_angle: 45f64.to_radians(),
                 blend: 0.3,

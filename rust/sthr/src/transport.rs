@@ -122,6 +122,9 @@ pub struct LightTrack {
     rgb: Vec<[f64; 3]>,
     cone_cos: f64,
     smooth: f64,
+    /// Radius of a point or spot light's sphere (0: a point): soft shadows
+    /// ([`Transport::sphere_fraction`]).
+    radius: f64,
     /// True when nothing about the light changes over time.
     pub constant: bool,
     /// True when the light never emits.
@@ -174,6 +177,10 @@ impl LightTrack {
             rgb,
             cone_cos,
             smooth,
+            radius: match l.kind {
+                LightKind::Point | LightKind::Spot { .. } => l.radius,
+                _ => 0.0,
+            },
         }
     }
 
@@ -1605,12 +1612,84 @@ impl Transport {
         let Some(vis) = vis else {
             return v;
         };
+        if light.radius > 0.0 {
+            let f = self.sphere_fraction(x, target, light.radius, recv, vis, cast);
+            return v.map(|c| c * f);
+        }
         *cast += 1;
         if vis.visible(x, target, [recv, recv]) {
             v
         } else {
             [0.0; 3]
         }
+    }
+
+    /// The unoccluded fraction of a spherical light of centre `c` and radius `r` seen from x:
+    /// the fraction of its disk (perpendicular to c − x) that shadow rays reach. A uniformly
+    /// emitting sphere that x sees whole lights it as a point at its centre would
+    /// (E = I cosθ / d²), so a sphere light's gathered value is the point light's times this
+    /// fraction (soft shadows; the light's horizon is the centre's).
+    ///
+    /// [`SPHERE_RAYS`] rays to points of the disk: two rings of equal area (radii r/2 and
+    /// r·√3/2) of eight points each, rotated per point by a hash of x so that penumbrae do not
+    /// band, every point with its opposite (a straight shadow edge through the centre hides
+    /// exactly half). Four rays of the outer ring are cast first; when they agree (all
+    /// reach the light, or none) the point is taken as wholly lit or in umbra and the other
+    /// twelve are not cast. A pure function of (x, c, r, geometry): the same whatever the
+    /// thread count.
+    fn sphere_fraction(
+        &self,
+        x: DVec3,
+        c: DVec3,
+        r: f64,
+        recv: (u32, u32),
+        vis: &dyn VisibilityAt,
+        cast: &mut u64,
+    ) -> f64 {
+        let w = c - x;
+        let d = w.length();
+        if d <= r {
+            // Inside the sphere: nothing can come between.
+            return 1.0;
+        }
+        let w = w / d;
+        let (u, v) = orthonormal_basis(w);
+        let unit = |h: u64| (h >> 11) as f64 / (1u64 << 53) as f64;
+        let rot = std::f64::consts::TAU
+            * unit(splitmix64(
+                splitmix64(x.x.to_bits())
+                    ^ x.y.to_bits().rotate_left(21)
+                    ^ x.z.to_bits().rotate_left(42),
+            ));
+        let point = |ring: usize, k: usize| {
+            let radius = r * if ring == 0 { 0.5 } else { 0.75f64.sqrt() };
+            let a = rot
+                + std::f64::consts::FRAC_PI_4 * k as f64
+                + std::f64::consts::FRAC_PI_8 * ring as f64;
+            c + (u * a.cos() + v * a.sin()) * radius
+        };
+        let seen = |p: DVec3, cast: &mut u64| {
+            *cast += 1;
+            vis.visible(x, p, [recv, recv])
+        };
+        let probe: Vec<bool> = [0, 2, 4, 6]
+            .iter()
+            .map(|&k| seen(point(1, k), cast))
+            .collect();
+        if probe.iter().all(|b| *b) {
+            return 1.0;
+        }
+        if probe.iter().all(|b| !*b) {
+            return 0.0;
+        }
+        let mut visible = probe.iter().filter(|b| **b).count();
+        for k in [1, 3, 5, 7] {
+            visible += usize::from(seen(point(1, k), cast));
+        }
+        for k in 0..8 {
+            visible += usize::from(seen(point(0, k), cast));
+        }
+        visible as f64 / SPHERE_RAYS as f64
     }
 
     /// The cosine-weighted unoccluded fraction V̄ of the hemisphere around n at x, the factor of
@@ -1746,9 +1825,12 @@ impl Transport {
                     (frame(span.0), frame(span.1) + 1)
                 };
                 let first = *v.get(i0)?;
-                v[i0..=i1.min(n - 1)]
+                let (lo, hi) = v[i0..=i1.min(n - 1)]
                     .iter()
-                    .fold((first, first), |(a, b), p| (a.min(*p), b.max(*p)))
+                    .fold((first, first), |(a, b), p| (a.min(*p), b.max(*p)));
+                // A sphere light's soft shadow rays end anywhere on it.
+                let r = DVec3::splat(light.radius);
+                (lo - r, hi + r)
             }
         };
         let mut shaft = Shaft::new(recv, target);
@@ -2898,6 +2980,10 @@ fn orthonormal_basis(n: DVec3) -> (DVec3, DVec3) {
     )
 }
 
+/// Shadow rays per receiver point of a point or spot light with a radius, when its first four
+/// disagree ([`Transport::sphere_fraction`]); a penumbra's fraction is then a multiple of 1/16.
+pub const SPHERE_RAYS: usize = 16;
+
 /// SplitMix64: a fixed, fast 64-bit mix for deterministic jitter.
 fn splitmix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -2935,6 +3021,7 @@ mod tests {
         for kind in kinds {
             let light = Light {
                 name: "l".into(),
+                radius: 0.0,
                 kind,
                 position: vec![[0.0, 0.0, 3.0], [1.0, 0.0, 3.0]],
                 direction: vec![[0.0, 0.0, -1.0], [0.6, 0.0, -0.8]],

@@ -14,6 +14,7 @@ use sthr::{solve, Progress, Settings};
 fn sky(color: [f64; 3], intensity: Vec<f64>) -> Light {
     Light {
         name: "world".into(),
+        radius: 0.0,
         kind: LightKind::Environment,
         position: Vec::new(),
         direction: Vec::new(),
@@ -113,6 +114,7 @@ fn open_plane_follows_an_animated_sky() {
     let mut with_sun = scene.clone();
     with_sun.lights[0] = Light {
         name: "sun".into(),
+        radius: 0.0,
         kind: LightKind::Sun,
         position: Vec::new(),
         direction: vec![[0.0, 0.0, -1.0]],

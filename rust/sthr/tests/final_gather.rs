@@ -92,6 +92,7 @@ fn final_gather_resolves_a_spot_cone_edge() {
     );
     scene.lights.push(Light {
         name: "spot".into(),
+        radius: 0.0,
         kind: LightKind::Spot {
             cone_angle: 60f64.to_radians(),
             blend: 0.0,
@@ -220,6 +221,7 @@ fn the_gather_reads_a_refined_emitter_through_its_leaves() {
     );
     scene.lights.push(Light {
         name: "lamp".into(),
+        radius: 0.0,
         kind: LightKind::Spot {
             cone_angle: 60f64.to_radians(),
             blend: 0.0,

@@ -300,6 +300,7 @@ fn dark_scenes_cost_nothing() {
     );
     scene.add_light(sthr::Light {
         name: "inside".into(),
+        radius: 0.0,
         kind: sthr::LightKind::Point,
         position: vec![[1.5; 3]],
         direction: vec![],
@@ -651,6 +652,7 @@ fn room_with_cube(cube: Vec<Matrix4>) -> Scene {
     );
     s.add_light(sthr::Light {
         name: "lamp".into(),
+        radius: 0.0,
         kind: sthr::LightKind::Point,
         position: vec![[2.0, 2.0, 2.6]],
         direction: vec![],
@@ -1056,6 +1058,7 @@ fn a_scene_without_light_says_so() {
 fn two_sided_faces_do_not_leak_or_create_energy() {
     let light = |z: f64| sthr::Light {
         name: "lamp".into(),
+        radius: 0.0,
         kind: sthr::LightKind::Point,
         position: vec![[0.5, 0.5, z]],
         direction: vec![],

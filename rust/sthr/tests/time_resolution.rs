@@ -122,6 +122,7 @@ fn scene(source: Source, r: Ramp) -> Scene {
             };
             scene.add_light(Light {
                 name: "lamp".into(),
+                radius: 0.0,
                 kind,
                 position: vec![[0.5, 0.5, 0.6]],
                 direction: vec![direction],

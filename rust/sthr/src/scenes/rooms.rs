@@ -312,6 +312,7 @@ pub fn lit_room(frames: usize, cell: f64) -> Scene {
         .collect();
     s.add_light(Light {
         name: "spot".into(),
+        radius: 0.0,
         kind: LightKind::Spot {
             cone_angle: 40f64.to_radians(),
             blend: 0.2,
