@@ -182,26 +182,18 @@ def test_keyframed_base_colour_and_hue_are_named(empty_scene):
 
 
 def _sphere(segments: int, rings: int) -> bpy.types.Object:
-    """A closed UV sphere of radius 1, normals out, built in a fixed face order (bmesh's
-    order changes between processes, and a clustered solve depends on it)."""
-    theta = np.pi * np.arange(1, rings) / rings  # inner rings
-    phi = 2 * np.pi * np.arange(segments) / segments
-    ring = np.stack(
-        [np.outer(np.sin(theta), np.cos(phi)), np.outer(np.sin(theta), np.sin(phi)), np.outer(np.cos(theta), np.ones(segments))],
-        axis=-1,
-    ).reshape(-1, 3)
-    verts = np.vstack([[0.0, 0.0, 1.0], ring, [0.0, 0.0, -1.0]])
-    south = len(verts) - 1
-    faces: list[list[int]] = []
-    at = lambda r, j: 1 + r * segments + (j % segments)  # noqa: E731
-    for j in range(segments):
-        faces.append([0, at(0, j), at(0, j + 1)])
-    for r in range(rings - 2):
-        for j in range(segments):
-            faces.append([at(r, j), at(r + 1, j), at(r + 1, j + 1), at(r, j + 1)])
-    for j in range(segments):
-        faces.append([south, at(rings - 2, j + 1), at(rings - 2, j)])
-    sizes = np.array([len(f) for f in faces])
+    """A closed UV sphere of radius 1, normals out, in a fixed face order (bmesh's order
+    changes between processes, and a clustered solve depends on it): the one of
+    ``examples/bench/sphere_cap.py``."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "bench" / "sphere_cap.py"
+    spec = importlib.util.spec_from_file_location("sphere_cap", path)
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    verts, sizes, faces = module.uv_sphere(segments, rings)
     return mesh_object("Sphere", verts, sizes, np.concatenate(faces))
 
 
