@@ -3,13 +3,14 @@
 
 For each row (one small scene per feature) Cycles bakes EMIT + DIFFUSE to vertex colours twice
 (two seeds) and the add-on bakes at ``--quality``; prints, per row, frame and object, both
-per-object means, their ratio, the per-vertex relative L1, Cycles' σ of one bake's mean and the
-tolerance ``4σ/mean + ε`` (ε of the preset), as a Markdown table.
+per-object means, their ratio, the per-vertex relative L1 (and Cycles' own, from its two seeds),
+Cycles' σ of one bake's mean and the tolerance ``4σ/mean + ε`` (ε of the preset), as a Markdown
+table.
 
 Usage::
 
     .venv/bin/python examples/blender/parity.py [--spp 256] [--quality DEFAULT]
-        [--rows add_shader,principled,image,world,curve_text,instance,keyframed]
+        [--rows add_shader,area_room,principled,image,world,curve_text,instance,keyframed]
 """
 
 from __future__ import annotations

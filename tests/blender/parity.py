@@ -9,6 +9,8 @@ averaged per vertex), and returns per object and frame:
 
 * both per-object means (over vertices and RGB; Cycles' is the mean of its two bakes),
 * their ratio (add-on / Cycles) and the per-vertex relative L1 ``Σ|a − c| / Σ|c|``,
+* Cycles' own per-vertex L1 in that reference, ``Σ|c₁ − c₂| / (2 Σ|c|)`` (what the L1 would be
+  if the add-on were exact),
 * Cycles' noise σ of one bake's mean, two ways: ``|m₁ − m₂| / √2`` from the two seeds, and from
   the per-vertex differences ``√(Σ_v d_v² / 2) / V`` (vertices bake independently; one pair of
   means is a single draw, the per-vertex figure is the steadier estimate of the same σ).
@@ -61,6 +63,7 @@ class Result:
     l1: float
     sigma_pair: float  # |m1 - m2| / sqrt(2): σ of one Cycles bake's mean from the two seeds
     sigma_vertex: float  # the same σ from the per-vertex differences
+    l1_noise: float  # Cycles' own per-vertex L1 in the reference: Σ|c₁ − c₂| / (2 Σ|c|)
     spp: int
     threshold: float
 
@@ -209,14 +212,22 @@ def build_add_shader_room() -> Built:
     return _panel_room(8.0)[0]
 
 
-def build_principled_room() -> Built:
-    """(b) A closed room of Principled BSDF walls (default specular layer, roughness 0.5), an area light."""
+def _area_room(material: Callable[[str, Vec3], bpy.types.Material]) -> Built:
     _frames(1, 1)
-    walls = room("Room", ROOM, 4, principled("Plaster", (0.6, 0.6, 0.6)))
-    floor_mat = principled("Floor", (0.4, 0.5, 0.6))
-    grid("Rug", (-0.75, -0.75, -1.24), (1.5, 0.0, 0.0), (0.0, 1.5, 0.0), 3, 3, floor_mat)
+    walls = room("Room", ROOM, 4, material("Plaster", (0.6, 0.6, 0.6)))
+    grid("Rug", (-0.75, -0.75, -1.24), (1.5, 0.0, 0.0), (0.0, 1.5, 0.0), 3, 3, material("Floor", (0.4, 0.5, 0.6)))
     _light("Area", "AREA", (0.0, 0.0, 0.9), energy=150.0, size=1.0)
     return Built((walls.name, "Rug"))
+
+
+def build_area_room() -> Built:
+    """A closed room of Diffuse BSDF walls with a rug, lit by a 1 m area light (row (b) without its specular layer)."""
+    return _area_room(diffuse)
+
+
+def build_principled_room() -> Built:
+    """(b) The area-lit room in Principled BSDF (default specular layer, roughness 0.5)."""
+    return _area_room(principled)
 
 
 def build_image_wall() -> Built:
@@ -316,6 +327,7 @@ ROWS: dict[str, Row] = {
     r.name: r
     for r in (
         Row("add_shader", "Diffuse + Emission (Add Shader) panel in a closed room", build_add_shader_room),
+        Row("area_room", "closed room of Diffuse BSDF walls, area light", build_area_room),
         Row("principled", "Principled BSDF, default specular (roughness 0.5), area light", build_principled_room),
         Row("image", "image-textured wall (4 × 4 texels, UV-mapped)", build_image_wall),
         Row("world", "uniform World colour × strength, one-sided plane", build_world_plane),
@@ -421,17 +433,22 @@ def cycles_bake(objects: Sequence[bpy.types.Object], frame: int, spp: int, seeds
 
 
 def addon_bake(objects: Sequence[bpy.types.Object], frames: Sequence[int], quality: str) -> dict[int, dict[str, np.ndarray]]:
-    """The add-on's bake of frames min..max at ``quality``, per frame and object, per vertex (V, 3)."""
+    """The add-on's bake of frames min..max at ``quality``, per frame and object, per vertex (V, 3).
+
+    The bake settings it sets (quality, frame range) are put back afterwards; the bake stays.
+    """
     scene = bpy.context.scene
     saved_frame = (scene.frame_current, scene.frame_subframe)
     st = scene.sthr
-    st.quality = quality
-    st.use_scene_frame_range = False
-    st.frame_start, st.frame_end = min(frames), max(frames)
-    if bpy.ops.sthr.bake() != {"FINISHED"}:
-        raise RuntimeError(f"the add-on's bake did not finish: {st.report}")
+    keys = ("quality", "use_scene_frame_range", "frame_start", "frame_end")
+    saved = {k: getattr(st, k) for k in keys}
     out: dict[int, dict[str, np.ndarray]] = {}
     try:
+        st.quality = quality
+        st.use_scene_frame_range = False
+        st.frame_start, st.frame_end = min(frames), max(frames)
+        if bpy.ops.sthr.bake() != {"FINISHED"}:
+            raise RuntimeError(f"the add-on's bake did not finish: {st.report}")
         for f in frames:
             scene.frame_set(f)
             dg = bpy.context.evaluated_depsgraph_get()
@@ -444,6 +461,8 @@ def addon_bake(objects: Sequence[bpy.types.Object], frames: Sequence[int], quali
                 rgb = buf.reshape(-1, 4)[:, :3].astype(np.float64)
                 out[f][o.name] = _per_vertex(me, rgb) if a.domain == "CORNER" else rgb
     finally:
+        for k, val in saved.items():
+            setattr(st, k, val)
         scene.frame_set(saved_frame[0], subframe=saved_frame[1])
     return out
 
@@ -474,6 +493,7 @@ def compare(row: Row | str, spp: int, quality: str, seeds: tuple[int, int] = (1,
                     l1=float(np.abs(a - ref).sum() / max(np.abs(ref).sum(), 1e-12)),
                     sigma_pair=abs(float(x1.mean()) - float(x2.mean())) / math.sqrt(2.0),
                     sigma_vertex=float(np.sqrt((d**2 / 2.0).sum()) / len(d)),
+                    l1_noise=float(np.abs(x1 - x2).sum() / max(2.0 * np.abs(ref).sum(), 1e-12)),
                     spp=spp,
                     threshold=eps,
                 )
@@ -484,12 +504,12 @@ def compare(row: Row | str, spp: int, quality: str, seeds: tuple[int, int] = (1,
 def table(results: Sequence[Result]) -> str:
     """A Markdown table of results."""
     lines = [
-        "| row | frame | object | Cycles mean | add-on mean | ratio | L1 | σ (Cycles mean) | tolerance | within |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| row | frame | object | Cycles mean | add-on mean | ratio | L1 | Cycles' L1 | σ (Cycles mean) | tolerance | within |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for x in results:
         lines.append(
             f"| {x.row} | {x.frame} | {x.object} | {x.cycles_mean:.4f} | {x.addon_mean:.4f} | {x.ratio:.3f} | "
-            f"{x.l1:.3f} | {x.sigma:.4f} | {x.tolerance:.3f} | {'yes' if x.within_tolerance else 'no'} |"
+            f"{x.l1:.3f} | {x.l1_noise:.3f} | {x.sigma:.4f} | {x.tolerance:.3f} | {'yes' if x.within_tolerance else 'no'} |"
         )
     return "\n".join(lines)

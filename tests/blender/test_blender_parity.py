@@ -35,16 +35,21 @@ QUALITY = "DEFAULT"
 #: add-on at DEFAULT).
 KNOWN_MISSES: dict[str, str] = {
     "add_shader": (
-        "Panel (open, so two-sided under Surfaces: Automatic) bakes to the sum of what both its sides "
-        "reflect: mean 7.404 against Cycles' 6.505 (front side), ratio 1.138; the room is within (1.010)"
+        "Panel ratio 1.138 (7.404 against Cycles' 6.505): its reflected part is what both its sides "
+        "reflect (1.00; Cycles' front side 0.105), also under Surfaces: One-sided; emission alone "
+        "(Diffuse ρ = 0) is exact; the room is within (1.010)"
+    ),
+    "area_room": (
+        "Room ratio 0.935 (1.172 against Cycles' 1.253), tolerance 0.053; 1.014 at PRODUCTION: the "
+        "DEFAULT threshold in a closed room lit by an area light; the rug is within (1.035)"
     ),
     "principled": (
-        "Room ratio 0.889 (1.073 against Cycles' 1.206), tolerance 0.053; the rug on its floor is "
-        "within (1.004); the same room of Diffuse BSDF walls measures 0.931 at DEFAULT, 1.010 at PRODUCTION"
+        "Room ratio 0.889 (1.073 against Cycles' 1.206), tolerance 0.053; 0.964 at PRODUCTION, where "
+        "the same room in Diffuse BSDF (area_room) is 1.014; the rug is within (1.004)"
     ),
     "keyframed": (
-        "as add_shader, the two-sided Panel: ratio 1.139 at frame 1, 1.106 at frame 9; the room 1.068 "
-        "at frame 1 (first frame of the range), 1.006 at frame 9"
+        "as add_shader, the Panel: ratio 1.139 at frame 1, 1.106 at frame 9; the room 1.068 at frame 1 "
+        "(the first frame of the range; 1.010 in the static row), 1.006 at frame 9"
     ),
 }
 
@@ -80,3 +85,15 @@ def test_cycles_bake_leaves_the_scene_as_it_was(empty_scene):
     assert (scene.render.engine, scene.cycles.samples, scene.cycles.seed) == (engine, samples, seed)
     assert not ob.select_get()
     assert parity.ATTR not in ob.data.attributes
+
+
+def test_addon_bake_puts_its_settings_back(empty_scene):
+    """The add-on's bake stays; the quality and frame range it baked with are put back."""
+    built = parity.build_world_plane()
+    st = bpy.context.scene.sthr
+    st.quality, st.use_scene_frame_range = "PREVIEW", True
+    ob = bpy.data.objects[built.objects[0]]
+    out = parity.addon_bake([ob], (1,), "DEFAULT")
+    np.testing.assert_allclose(out[1][ob.name], 0.5 * np.array([0.8, 0.6, 0.4]) * 2.0 * np.ones_like(out[1][ob.name]), rtol=1e-5)
+    assert (st.quality, st.use_scene_frame_range) == ("PREVIEW", True)
+    assert bpy.context.scene.frame_current == 1
