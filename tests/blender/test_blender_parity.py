@@ -19,6 +19,11 @@ is in ``docs/fidelity.md`` ("Measured against Cycles").
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import bpy
 import numpy as np
 import pytest
@@ -97,3 +102,16 @@ def test_addon_bake_puts_its_settings_back(empty_scene):
     np.testing.assert_allclose(out[1][ob.name], 0.5 * np.array([0.8, 0.6, 0.4]) * 2.0 * np.ones_like(out[1][ob.name]), rtol=1e-5)
     assert (st.quality, st.use_scene_frame_range) == ("PREVIEW", True)
     assert bpy.context.scene.frame_current == 1
+
+
+def test_long_version_prints_the_table():
+    """``examples/blender/parity.py`` runs the rows asked for and prints one table line per object."""
+    script = Path(__file__).resolve().parents[2] / "examples" / "blender" / "parity.py"
+    env = {k: v for k, v in os.environ.items() if k != "BLENDER_USER_RESOURCES"}
+    env["PYTHONDONTWRITEBYTECODE"] = "1"
+    cmd = [sys.executable, str(script), "--spp", "4", "--quality", "PREVIEW", "--rows", "world,instance"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("| world ") or ln.startswith("| instance ")]
+    assert [ln.split("|")[3].strip() for ln in lines] == ["Plane", "Floor"], proc.stdout
+    assert "Cycles 4 spp (two seeds), add-on PREVIEW (ε = 0.2)" in proc.stdout
