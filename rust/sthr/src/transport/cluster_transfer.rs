@@ -1,0 +1,776 @@
+//! Transfers of links with a cluster at one end or both (seed §3.5): member factors,
+//! frames, and the cluster transfer itself.
+
+use super::*;
+
+/// A computed link with a cluster at one end or both (see [`crate::cluster`]).
+#[derive(Debug, Clone)]
+pub struct ClusterTransfer {
+    /// Interaction matrix over the whole animation (receiver basis × emitter basis).
+    pub matrix: Mat,
+    /// Bound on the geometric factor (without visibility) any receiver point has over the
+    /// link's interval: the swept-box bound, tightened by the sampled maximum where the boxes
+    /// are apart (see [`Transport::cluster_transfer`]); infinite for a self-link.
+    pub bound: f64,
+    /// The same bound over each half of the interval (equal to `bound` where splitting in
+    /// time cannot help: static ends, or the deepest level).
+    pub halves: [f64; 2],
+    /// For a cluster receiver: cosθᵢ of each member towards the emitter (time mean).
+    pub cosines: Vec<f32>,
+    /// For a cluster emitter: each member's weight (time mean of its geometric factor with
+    /// visibility, averaged over the receiver); the gather sums weight × member radiance.
+    pub emit_weights: Vec<f32>,
+    /// The two ends' boxes are closer than the emitter's radius over the interval: the
+    /// point-to-point sums between centroids are not to be trusted, and the bound is g_box.
+    pub near: bool,
+    /// The kernel does not change over the interval (static ends and occluders).
+    pub constant: bool,
+}
+
+/// Cluster members (centroid, normal, area, two-sidedness) in structure-of-arrays form, so that
+/// the point-to-point kernels over many members vectorise. Each value is computed with the same
+/// operations in the same order as the scalar form g = A cosθ_x cosθ_y / (π r²) (with
+/// d = y − x, r² = max(d·d, 10⁻³⁰⁰), cosθ_x = n_x·d / r, cosθ_y = −n_y·d / r), so the results are
+/// the same numbers.
+struct Members {
+    x: [Vec<f64>; 3],
+    n: [Vec<f64>; 3],
+    area: Vec<f64>,
+    two_sided: Vec<bool>,
+}
+
+impl Members {
+    fn new(items: impl ExactSizeIterator<Item = (DVec3, DVec3, f64, bool)>) -> Self {
+        let len = items.len();
+        let v = || Vec::with_capacity(len);
+        let mut m = Members {
+            x: [v(), v(), v()],
+            n: [v(), v(), v()],
+            area: v(),
+            two_sided: Vec::with_capacity(len),
+        };
+        for (x, n, a, two) in items {
+            for c in 0..3 {
+                m.x[c].push(x[c]);
+                m.n[c].push(n[c]);
+            }
+            m.area.push(a);
+            m.two_sided.push(two);
+        }
+        m
+    }
+
+    /// g_j = A_j max(cosθ_x, 0) max(cosθ_j, 0) / (π r_j²) from each member j (the emitters) to a
+    /// receiver point x with normal n; cosθ_j is taken as |cosθ_j| for a two-sided member.
+    #[inline(never)]
+    fn factors_to(&self, x: DVec3, n: DVec3) -> Vec<f64> {
+        let [yx, yy, yz] = &self.x;
+        let [nx, ny, nz] = &self.n;
+        let len = self.area.len();
+        let mut out = vec![0.0; len];
+        for j in 0..len {
+            let (dx, dy, dz) = (yx[j] - x.x, yy[j] - x.y, yz[j] - x.z);
+            let r2 = (dx * dx + dy * dy + dz * dz).max(1e-300);
+            let r = r2.sqrt();
+            let cx = ((n.x * dx + n.y * dy + n.z * dz) / r).max(0.0);
+            let cy = -(nx[j] * dx + ny[j] * dy + nz[j] * dz) / r;
+            let cy = if self.two_sided[j] { cy.abs() } else { cy };
+            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2 + self.area[j]);
+        }
+        out
+    }
+
+    /// E_i = Σ_j A_j max(cosθ_i, 0) max(cosθ_j, 0) / (π r_ij²) at each member i (the receivers)
+    /// from the emitters `src` (centroid, normal, area, two-sided), summed over j in order;
+    /// cosines of two-sided members on either end are taken in absolute value. The loop over
+    /// receivers is innermost (in blocks that stay in cache), so that it vectorises while each
+    /// receiver's sum keeps its order.
+    #[inline(never)]
+    fn irradiance_from(&self, src: &[(DVec3, DVec3, f64, bool)]) -> Vec<f64> {
+        const BLOCK: usize = 512;
+        let [px, py, pz] = &self.x;
+        let [qx, qy, qz] = &self.n;
+        let len = self.area.len();
+        // −0.0 is the neutral element that f64's iterator sum starts from.
+        let mut out = vec![-0.0; len];
+        let mut lo = 0;
+        while lo < len {
+            let hi = (lo + BLOCK).min(len);
+            let acc = &mut out[lo..hi];
+            let (px, py, pz) = (&px[lo..hi], &py[lo..hi], &pz[lo..hi]);
+            let (qx, qy, qz) = (&qx[lo..hi], &qy[lo..hi], &qz[lo..hi]);
+            let two_x = &self.two_sided[lo..hi];
+            for &(y, ny, a, two_y) in src {
+                for i in 0..acc.len() {
+                    let (dx, dy, dz) = (y.x - px[i], y.y - py[i], y.z - pz[i]);
+                    let r2 = (dx * dx + dy * dy + dz * dz).max(1e-300);
+                    let r = r2.sqrt();
+                    let cx = (qx[i] * dx + qy[i] * dy + qz[i] * dz) / r;
+                    let cy = -(ny.x * dx + ny.y * dy + ny.z * dz) / r;
+                    let cx = if two_x[i] { cx.abs() } else { cx };
+                    let cy = if two_y { cy.abs() } else { cy };
+                    acc[i] += a * cx.max(0.0) * cy.max(0.0) / (std::f64::consts::PI * r2);
+                }
+            }
+            lo = hi;
+        }
+        out
+    }
+}
+
+/// One end's geometry at one time node of a cluster transfer: everything but visibility.
+///
+/// When every member of both ends is static it is the same at every node (a static member is
+/// placed by one fixed affine map, so its centroid and normal are the same numbers at any t):
+/// [`Transport::cluster_transfer`] then computes it once and casts only the shadow rays per node.
+struct NodeGeom {
+    /// Receiver sample points: (point, normal, patch, weight).
+    pts: Vec<(DVec3, DVec3, u32, f64)>,
+    /// Per receiver point: the emitter's geometric factors (see [`PointGeom`]).
+    per_pt: Vec<PointGeom>,
+    /// For a cluster emitter: its member centroids (the shadow-ray targets).
+    emit_at: Vec<DVec3>,
+    /// For a face emitter: its placement.
+    face: Option<PlacedFace>,
+    /// For a cluster receiver: each member's irradiance factor E_i without visibility.
+    e_i: Vec<f64>,
+    /// For a cluster receiver: E_i weighted by the emitter members' brightness (the shares).
+    e_beta: Vec<f64>,
+}
+
+/// Geometric factors from the emitter at one receiver point x with normal n.
+struct PointGeom {
+    /// For a cluster emitter: g_j = A_j cosθ_x cosθ_j / (π r_j²) per member j (empty for a face).
+    geos: Vec<f64>,
+    /// Σ_j g_j for a cluster emitter; the point-to-polygon factor F(x, n → P_l) for a face.
+    total: f64,
+    /// For a cluster emitter: the (up to 8) members with the largest g_j > 0, largest first
+    /// (ties by member position), which get the shadow rays of Ṽ.
+    top: Vec<usize>,
+}
+
+impl Transport {
+    /// Brightness β_j of each member of an emitting cluster: its largest channel of time-mean
+    /// radiance; where every member is dark (no light has reached them yet), 1 for the members
+    /// that can ever send light (ρ > 0 or emission) and 0 for the others.
+    pub(crate) fn member_brightness(&self, h: &Hierarchy, c: &crate::cluster::Cluster) -> Vec<f64> {
+        let b: Vec<f64> = c
+            .members
+            .iter()
+            .map(|&m| (0..3).map(|ch| h.get(m).b[ch][0]).fold(0.0, f64::max))
+            .collect();
+        if b.iter().any(|v| *v > 0.0) {
+            return b;
+        }
+        c.members
+            .iter()
+            .map(|&m| {
+                let p = &self.patches[h.get(m).patch as usize];
+                let bright = p.rho.iter().any(|v| *v > 0.0) || p.emission.iter().any(|v| *v > 0.0);
+                f64::from(u8::from(bright))
+            })
+            .collect()
+    }
+
+    /// World centroid (corner mean) and unit normal of element `e` at time t.
+    pub(crate) fn centroid_at(&self, h: &Hierarchy, e: ElemId, t: f64) -> (DVec3, DVec3) {
+        let el = h.get(e);
+        let f = self.place(el.patch, t);
+        (f.centroid(&el.region), f.normal)
+    }
+
+    /// World centroid x̄ᵢ(t) and unit normal nᵢ(t) of every member of a cluster at time t, in
+    /// member order, with one motion evaluation M(t) per motion group rather than one per member
+    /// (seed §3.3: a cluster's surfaces move with their objects' rigid motions). The values are
+    /// exactly [`Transport::centroid_at`]'s: the same placement of the same corners under the
+    /// same M(t).
+    pub(crate) fn cluster_frames(
+        &self,
+        h: &Hierarchy,
+        c: &crate::cluster::Cluster,
+        t: f64,
+    ) -> Vec<(DVec3, DVec3)> {
+        let mut out = vec![(DVec3::ZERO, DVec3::ZERO); c.members.len()];
+        for g in &c.groups {
+            if let Some(fixed) = &g.fixed {
+                for (&i, f) in g.members.iter().zip(fixed) {
+                    out[i as usize] = *f;
+                }
+            } else {
+                let m = self.motions[g.motion as usize].at(t);
+                for &i in &g.members {
+                    let el = h.get(c.members[i as usize]);
+                    let f = self.patches[el.patch as usize].place(&m);
+                    out[i as usize] = (f.centroid(&el.region), f.normal);
+                }
+            }
+        }
+        out
+    }
+
+    /// Area-weighted mean of a cluster's member centroids, c = Σ A_j x̄_j / Σ A_j (the centre of
+    /// an isotropic cluster emitter, seed §3.5), from [`Transport::cluster_frames`].
+    fn frames_center(
+        h: &Hierarchy,
+        c: &crate::cluster::Cluster,
+        frames: &[(DVec3, DVec3)],
+    ) -> DVec3 {
+        let mut s = DVec3::ZERO;
+        let mut a = 0.0;
+        for (&m, &(x, _)) in c.members.iter().zip(frames) {
+            let w = h.get(m).area;
+            s += w * x;
+            a += w;
+        }
+        if a > 0.0 {
+            s / a
+        } else {
+            0.5 * (c.lo + c.hi)
+        }
+    }
+
+    /// Irradiance factor of each receiving member at one time without visibility, weighted by
+    /// what the emitter's members send: E_i = Σ_j β_j A_j cosθ_i cosθ_j / (π r_ij²) over the
+    /// emitter's members j with brightness β_j ([`Transport::member_brightness`];
+    /// point-to-point between centroids), or the exact point-to-polygon factor
+    /// F(x_i, n_i → P_l) for a face emitter. Only the distribution of E_i over the members
+    /// matters (the immediate push hands member i the share E_i / Ē): weighted by β, a lamp in
+    /// a cluster of black ceiling faces spreads its light over the receivers as the lamp does,
+    /// not as the whole ceiling would (notes/cluster-error.md). The sum over j is estimated
+    /// with at most 64 members picked at the quantiles of the cumulative β_j A_j (each standing
+    /// for 1/64 of the total), so every bright member is among them. `recv` holds the
+    /// receiving members' (centroid, normal) and `emit` the emitter members' (cluster emitter),
+    /// or `face` is the emitter face's placement.
+    #[allow(clippy::too_many_arguments)]
+    fn member_irradiance(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        recv: &[(DVec3, DVec3)],
+        l: u32,
+        emit: &[(DVec3, DVec3)],
+        face: Option<&PlacedFace>,
+        beta: &[f64],
+    ) -> Vec<f64> {
+        let at: Vec<(DVec3, DVec3, bool)> = cl
+            .get(k)
+            .members
+            .iter()
+            .zip(recv)
+            .map(|(&e, &(x, n))| (x, n, self.patches[h.get(e).patch as usize].two_sided))
+            .collect();
+        if let Some(fl) = face {
+            let el = h.get(l);
+            let (poly, cnt) = fl.polygon(&el.region);
+            let two = self.patches[el.patch as usize].two_sided;
+            at.iter()
+                .map(|&(x, n, two_x)| {
+                    let f = point_to_polygon(x, n, &poly[..cnt], fl.normal, two);
+                    if two_x {
+                        f + point_to_polygon(x, -n, &poly[..cnt], fl.normal, two)
+                    } else {
+                        f
+                    }
+                })
+                .collect()
+        } else {
+            let members = &cl.get(l).members;
+            let weight: Vec<f64> = members
+                .iter()
+                .zip(beta)
+                .map(|(&e, b)| b * h.get(e).area)
+                .collect();
+            let src: Vec<(DVec3, DVec3, f64, bool)> = crate::cluster::quantile_picks(&weight, 64)
+                .into_iter()
+                .map(|(j, w)| {
+                    let e = members[j];
+                    let (y, ny) = emit[j];
+                    (y, ny, w, self.patches[h.get(e).patch as usize].two_sided)
+                })
+                .collect();
+            let recv = Members::new(at.iter().map(|&(x, n, two)| (x, n, 1.0, two)));
+            recv.irradiance_from(&src)
+        }
+    }
+
+    /// Everything about a cluster link at time t that does not involve visibility: the
+    /// receiver's sample points (for a cluster, members facing the emitter's centre), the
+    /// geometric factors from the emitter at each point (and the members that get shadow rays),
+    /// and a cluster receiver's member irradiance.
+    fn node_geom(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        l: u32,
+        t: f64,
+        beta: &[f64],
+    ) -> NodeGeom {
+        use crate::cluster::is_cluster;
+        let fk = is_cluster(k).then(|| self.cluster_frames(h, cl.get(k), t));
+        let fl = is_cluster(l).then(|| self.cluster_frames(h, cl.get(l), t));
+        let c_emit = match &fl {
+            Some(f) => Self::frames_center(h, cl.get(l), f),
+            None => self.centroid_at(h, l, t).0,
+        };
+        let pts: Vec<(DVec3, DVec3, u32, f64)> = if let Some(fk) = &fk {
+            // Sample the members that face the emitter and reflect (the others pass no light
+            // on, and rays from those facing away would cross their own object).
+            let recv_members = &cl.get(k).members;
+            let facing: Vec<usize> = (0..recv_members.len())
+                .filter(|&i| {
+                    let (x, n) = fk[i];
+                    let p = &self.patches[h.get(recv_members[i]).patch as usize];
+                    p.rho.iter().any(|r| *r > 0.0) && (p.two_sided || n.dot(c_emit - x) > 0.0)
+                })
+                .collect();
+            let candidates: Vec<usize> = if facing.is_empty() {
+                (0..recv_members.len()).collect()
+            } else {
+                facing
+            };
+            // Eight points, spread over the candidates by area (a large member gets several):
+            // each at a jittered place of its face fixed in the face's own frame, not at its
+            // centroid, which an object in front of the face's middle (a lamp under a ceiling)
+            // can hide entirely.
+            let weight: Vec<f64> = candidates
+                .iter()
+                .map(|&i| h.get(recv_members[i]).area.max(1e-300))
+                .collect();
+            let total: f64 = weight.iter().sum();
+            let mut pts = Vec::with_capacity(8);
+            for (j, share) in crate::cluster::quantile_picks(&weight, 8) {
+                let i = candidates[j];
+                let el = h.get(recv_members[i]);
+                let count = ((share / total * 8.0).round() as usize).max(1);
+                let face = self.place(el.patch, t);
+                for q in 0..count {
+                    let hsh = splitmix64(
+                        u64::from(el.patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ q as u64,
+                    );
+                    let mut a = (hsh >> 11) as f64 / (1u64 << 53) as f64;
+                    let mut b = (splitmix64(hsh) >> 11) as f64 / (1u64 << 53) as f64;
+                    if el.region.is_tri() && a + b > 1.0 {
+                        (a, b) = (1.0 - a, 1.0 - b);
+                    }
+                    let x = face.point(el.region.to_face(a, b));
+                    pts.push((
+                        x,
+                        (c_emit - x).normalize_or_zero(),
+                        el.patch,
+                        share / total / count as f64,
+                    ));
+                }
+            }
+            pts
+        } else {
+            let ek = h.get(k);
+            let f = self.place(ek.patch, t);
+            self.receiver_points(&f, &ek.region, f64::INFINITY, false)
+                .into_iter()
+                .map(|(x, wt)| (x, f.normal, ek.patch, wt))
+                .collect()
+        };
+        let mut emit_at = Vec::new();
+        let mut face = None;
+        let per_pt: Vec<PointGeom> = if let Some(fl) = &fl {
+            // Oriented emission (delayed pull): each member j contributes
+            // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ.
+            let c = cl.get(l);
+            let geo_members = Members::new(c.members.iter().zip(fl).map(|(&e, &(y, ny))| {
+                (
+                    y,
+                    ny,
+                    h.get(e).area,
+                    self.patches[h.get(e).patch as usize].two_sided,
+                )
+            }));
+            emit_at = fl.iter().map(|&(y, _)| y).collect();
+            pts.iter()
+                .map(|&(x, n, _, _)| {
+                    let geos = geo_members.factors_to(x, n);
+                    let total: f64 = geos.iter().sum();
+                    // The (up to 8) largest contributors β_j g_j > 0, largest first, under the
+                    // strict order (β_j g_j descending, then j): kept sorted while scanning.
+                    let mut top: Vec<usize> = Vec::with_capacity(9);
+                    if total > 0.0 {
+                        let c = |j: usize| beta[j] * geos[j];
+                        let before =
+                            |a: usize, b: usize| c(b).total_cmp(&c(a)).then(a.cmp(&b)).is_lt();
+                        for j in 0..geos.len() {
+                            if c(j) > 0.0 && (top.len() < 8 || before(j, top[7])) {
+                                let at = top.partition_point(|&i| before(i, j));
+                                top.insert(at, j);
+                                top.truncate(8);
+                            }
+                        }
+                    }
+                    PointGeom { geos, total, top }
+                })
+                .collect()
+        } else {
+            let el = h.get(l);
+            let f = self.place(el.patch, t);
+            let (poly, cnt) = f.polygon(&el.region);
+            let two = self.patches[el.patch as usize].two_sided;
+            face = Some(f);
+            pts.iter()
+                .map(|&(x, n, _, _)| PointGeom {
+                    geos: Vec::new(),
+                    total: point_to_polygon(x, n, &poly[..cnt], f.normal, two),
+                    top: Vec::new(),
+                })
+                .collect()
+        };
+        // Each receiving member's geometric irradiance factor (every emitter member by its
+        // area: the magnitude, consistent with the emitter's mix of all its members) and the
+        // same weighted by what the emitter's members send (the distribution over members).
+        let (e_i, e_beta) = match &fk {
+            Some(fk) => {
+                let emit = fl.as_deref().unwrap_or(&[]);
+                let ones = vec![1.0; beta.len()];
+                let geo = self.member_irradiance(h, cl, k, fk, l, emit, face.as_ref(), &ones);
+                let weighted = if is_cluster(l) {
+                    self.member_irradiance(h, cl, k, fk, l, emit, face.as_ref(), beta)
+                } else {
+                    geo.clone()
+                };
+                (geo, weighted)
+            }
+            None => (Vec::new(), Vec::new()),
+        };
+        NodeGeom {
+            pts,
+            per_pt,
+            emit_at,
+            face,
+            e_i,
+            e_beta,
+        }
+    }
+
+    /// Transfer of a link whose receiver `k` or emitter `l` is a cluster, over the interval `iv`
+    /// (the whole animation, or a half-interval after time splits, seed §3.3):
+    ///
+    /// I[i][j] = (|I|/|T_k|) Σ_m w_m Φᵢ^{T_k}(t_m) Φⱼ^{T_l}(t_m) ḡ(t_m),
+    ///
+    /// with t_m the Gauss nodes over I (weights summing to 1), T_k and T_l the ends' own
+    /// intervals (the whole animation for a cluster; I ⊆ T_k, T_l), and ḡ the mean geometric
+    /// factor with visibility over the receiver's sample points (face quadrature points, or
+    /// sampled member centroids facing the emitter for a cluster). The link's light then lands
+    /// on the receiver's basis over T_k, zero outside I.
+    ///
+    /// The oracle bound (see [`ClusterTransfer::bound`]) comes from the boxes swept over I:
+    /// no receiver point sees more than g_box = min(c, A_l / (π d²)) of the emitter, with d the
+    /// gap between the two boxes, A_l the emitter's area and c = 1 (2 for two-sided receivers)
+    /// the largest factor a point can have. Where the gap is smaller than the emitter's radius
+    /// the point-to-point sums are not trusted and g_box is the bound; elsewhere the sampled
+    /// maximum, capped by g_box. Every sampled factor is capped at c, so that what the link
+    /// carries never exceeds what the bound allows.
+    #[must_use]
+    pub fn cluster_transfer(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        l: u32,
+        iv: Interval,
+    ) -> ClusterTransfer {
+        use crate::cluster::is_cluster;
+        self.interactions.fetch_add(1, Ordering::Relaxed);
+        let mut m = [[0.0; MAX_ORDER]; MAX_ORDER];
+        let n_recv = if is_cluster(k) {
+            cl.get(k).members.len()
+        } else {
+            0
+        };
+        let mut cosines = vec![0f32; n_recv];
+        let mut emit_w = vec![
+            0f32;
+            if is_cluster(l) {
+                cl.get(l).members.len()
+            } else {
+                0
+            }
+        ];
+        if k == l {
+            // A self-link always refines: nothing to compute.
+            return ClusterTransfer {
+                matrix: m,
+                bound: f64::INFINITY,
+                halves: [f64::INFINITY; 2],
+                cosines,
+                emit_weights: emit_w,
+                near: true,
+                constant: false,
+            };
+        }
+        // Static ends that no moving object can come between: one time node suffices.
+        let is_static = |e: ElemId| {
+            self.motions[self.patches[h.get(e).patch as usize].motion as usize].is_static()
+        };
+        let end_static = |id: u32| {
+            if is_cluster(id) {
+                cl.get(id).members.iter().all(|&e| is_static(e))
+            } else {
+                is_static(id)
+            }
+        };
+        let all_static = end_static(k) && end_static(l);
+        let node_box = |id: u32, iv: Interval| {
+            if is_cluster(id) {
+                cl.box_over(id, self, iv)
+            } else {
+                self.element_box(h, id, iv)
+            }
+        };
+        // The ends' own intervals, and the part of the receiver's interval this link covers.
+        let own = |id: u32| {
+            if is_cluster(id) {
+                Interval::ROOT
+            } else {
+                h.get(id).interval
+            }
+        };
+        let (tk, tl) = (own(k), own(l));
+        let cover = if self.clock.fixed.is_some() {
+            1.0
+        } else {
+            0.5f64.powi(i32::from(iv.level.saturating_sub(tk.level)))
+        };
+        // The swept-box bound over an interval.
+        let cap = if is_cluster(k) {
+            if cl
+                .get(k)
+                .members
+                .iter()
+                .any(|&e| self.patches[h.get(e).patch as usize].two_sided)
+            {
+                2.0
+            } else {
+                1.0
+            }
+        } else if self.patches[h.get(k).patch as usize].two_sided {
+            2.0
+        } else {
+            1.0
+        };
+        let area_l = if is_cluster(l) {
+            cl.get(l).area
+        } else {
+            h.get(l).area
+        };
+        // The bound from the two ends' boxes swept over an interval.
+        let bound_from = |(a, b): ((DVec3, DVec3), (DVec3, DVec3))| {
+            let gap = (a.0 - b.1).max(b.0 - a.1).max(DVec3::ZERO).length();
+            let radius = 0.5 * (b.1 - b.0).length();
+            let g = if gap > 0.0 {
+                (area_l / (std::f64::consts::PI * gap * gap)).min(cap)
+            } else {
+                cap
+            };
+            (g, gap < radius)
+        };
+        let boxes_over = |iv: Interval| (node_box(k, iv), node_box(l, iv));
+        // Swept boxes cost a transform per frame of the interval: computed once per interval.
+        let ends_box = boxes_over(iv);
+        let (g_box, near) = bound_from(ends_box);
+        let halves_box = if all_static || !self.can_split_time(iv) {
+            [(g_box, near); 2]
+        } else {
+            let [a, b] = iv.children();
+            [bound_from(boxes_over(a)), bound_from(boxes_over(b))]
+        };
+        // The shaft between the two ends' boxes (DESIGN.md §5): its candidate occluders decide
+        // whether the kernel is time-constant, and shadow rays are tested against them only.
+        let occluders = (self.shaft_culling || self.skip_constant).then(|| {
+            let none = (u32::MAX, u32::MAX);
+            self.candidates(Shaft::new(ends_box.0, ends_box.1), iv, [none, none])
+        });
+        let constant = self.clock.fixed.is_some()
+            || (self.skip_constant
+                && all_static
+                && occluders
+                    .as_ref()
+                    .is_some_and(|o| self.all_move_with(&o.objects, None)));
+        let occluders = if self.shaft_culling {
+            occluders.as_ref()
+        } else {
+            None
+        };
+        let nodes = if constant {
+            vec![(self.clock.mid(iv), 1.0)]
+        } else {
+            self.clock.nodes(iv, &self.time_rule, 4.0, 8)
+        };
+        let t_mid = self.clock.mid(iv);
+        // Largest sampled factor in each half of the interval.
+        let mut sampled = [0.0f64; 2];
+        // Static ends: the geometry is the same at every node (see [`NodeGeom`]); only the
+        // shadow rays are cast again at each node, against the occluders of that time.
+        let mut fixed_geom: Option<NodeGeom> = None;
+        let beta = if is_cluster(l) {
+            self.member_brightness(h, cl.get(l))
+        } else {
+            Vec::new()
+        };
+        // Static ends also see the same static occluders at every node: their verdicts are
+        // cast once and reused, and only the moving candidates in the shaft at t are tested
+        // per node ([`LinkRays`]).
+        let mut rays = LinkRays::new(self, occluders, all_static);
+        for &(t, w) in &nodes {
+            // None: nothing can block these rays; they are not cast (nor counted).
+            let snapshot = rays.begin(t);
+            let fresh;
+            let geom: &NodeGeom = if all_static {
+                fixed_geom.get_or_insert_with(|| self.node_geom(h, cl, k, l, t, &beta))
+            } else {
+                fresh = self.node_geom(h, cl, k, l, t, &beta);
+                &fresh
+            };
+            let half = usize::from(t >= t_mid);
+            let mut g = 0.0;
+            // The same without visibility, for the cluster receiver's mean visibility Ṽ.
+            let mut g_open = 0.0;
+            // Per emitter member: this node's weight (cluster emitters).
+            let mut node_w = vec![0.0f64; emit_w.len()];
+            if is_cluster(l) {
+                // Oriented emission (delayed pull): each member j contributes
+                // A_j cosθ_j cosθ_x / (π r_j²) · Ṽ, kept as a per-member weight so that the gather
+                // uses the members' current radiance.
+                let c = cl.get(l);
+                for (&(x, _, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
+                    if pg.total <= 0.0 {
+                        continue;
+                    }
+                    // No point sees more than c of anything: a point-to-point sum above it
+                    // (members close to x) is scaled down to c.
+                    let capped = pg.total.min(cap);
+                    let scale = capped / pg.total;
+                    // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
+                    // weighted by their contribution β_j g_j (weighted by g_j alone, the black
+                    // ceiling faces a lamp hides set the lamp's own Ṽ).
+                    let rpatch = &self.patches[rp as usize];
+                    let (mut seen, mut wsum) = (0.0, 0.0);
+                    for &j in &pg.top {
+                        let e = c.members[j];
+                        let ep = &self.patches[h.get(e).patch as usize];
+                        if rays.visible(
+                            snapshot.as_deref(),
+                            x,
+                            geom.emit_at[j],
+                            [(rpatch.object, rpatch.face), (ep.object, ep.face)],
+                        ) {
+                            seen += beta[j] * pg.geos[j];
+                        }
+                        wsum += beta[j] * pg.geos[j];
+                    }
+                    let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
+                    for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
+                        *nw += wt * geo * scale * v;
+                    }
+                    sampled[half] = sampled[half].max(capped);
+                    g += wt * capped * v;
+                    g_open += wt * capped;
+                }
+            } else if let Some(fl) = &geom.face {
+                let el = h.get(l);
+                for (&(x, n, rp, wt), pg) in geom.pts.iter().zip(&geom.per_pt) {
+                    let geo = pg.total;
+                    sampled[half] = sampled[half].max(geo.min(cap));
+                    g_open += wt * geo;
+                    if geo > 0.0 {
+                        g += wt
+                            * self.point_to_element_with(
+                                x,
+                                n,
+                                rp,
+                                fl,
+                                &el.region,
+                                el.patch,
+                                &mut |a, b, ends| rays.visible(snapshot.as_deref(), a, b, ends),
+                            );
+                    }
+                }
+            }
+            rays.end();
+            // Oriented reception (immediate push, seed §3.5): each member's own irradiance E_i
+            // (its centroid and normal against the emitter, without visibility, at most c) over
+            // the mean Ē of the members; the mean visibility Ṽ = g/g_open comes from the shadow
+            // rays above.
+            if !is_cluster(k) {
+                for (ew, nw) in emit_w.iter_mut().zip(&node_w) {
+                    *ew += (w * nw) as f32;
+                }
+            } else {
+                let e_i: Vec<f64> = geom.e_i.iter().map(|e| e.min(cap)).collect();
+                let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                // Member i's share E_i^β / mean E^β: its irradiance weighted by what the
+                // emitter's members send, so that a lamp among black faces is spread as the
+                // lamp is; the magnitude Ē is geometric.
+                let mean_beta = geom.e_beta.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                let (dist, norm) = if mean_beta > 0.0 {
+                    (&geom.e_beta, mean_beta)
+                } else {
+                    (&e_i, mean)
+                };
+                for (c, e) in cosines.iter_mut().zip(dist) {
+                    if norm > 0.0 {
+                        *c += (w * e / norm) as f32;
+                    }
+                }
+                // The matrix carries Ē·Ṽ; emitter weights are rescaled to sum to it.
+                let g_new = if g_open > 0.0 { mean * g / g_open } else { 0.0 };
+                if is_cluster(l) && g > 0.0 {
+                    let sum: f64 = node_w.iter().sum();
+                    for (ew, nw) in emit_w.iter_mut().zip(&node_w) {
+                        *ew += (w * nw * g_new / sum.max(1e-300)) as f32;
+                    }
+                }
+                g = g_new;
+            }
+            if constant && iv == tk && iv == tl {
+                // I = ḡ·(1/|T|)∫ Φᵢ Φⱼ = ḡ·δᵢⱼ.
+                for i in 0..self.order {
+                    m[i][i] = g;
+                }
+            } else if constant {
+                // A constant kernel over part of an end's interval: integrate the bases.
+                for (tq, wq) in self.clock.nodes(iv, &self.time_rule, 4.0, 8) {
+                    let (sk, sl) = (self.clock.s(tk, tq), self.clock.s(tl, tq));
+                    for i in 0..self.order {
+                        for j in 0..self.order {
+                            m[i][j] += cover * wq * phi(i, sk) * phi(j, sl) * g;
+                        }
+                    }
+                }
+            } else {
+                let (sk, sl) = (self.clock.s(tk, t), self.clock.s(tl, t));
+                for i in 0..self.order {
+                    for j in 0..self.order {
+                        m[i][j] += cover * w * phi(i, sk) * phi(j, sl) * g;
+                    }
+                }
+            }
+        }
+        if constant {
+            // The one node (the middle) landed in the second half: both halves have its value.
+            sampled = [sampled[1]; 2];
+        }
+        let bound_of = |s: f64, (gb, near): (f64, bool)| if near { gb } else { s.min(gb) };
+        let halves = [
+            bound_of(sampled[0], halves_box[0]),
+            bound_of(sampled[1], halves_box[1]),
+        ];
+        ClusterTransfer {
+            matrix: m,
+            bound: bound_of(sampled[0].max(sampled[1]), (g_box, near)),
+            halves,
+            cosines,
+            emit_weights: emit_w,
+            near,
+            constant,
+        }
+    }
+}
