@@ -59,6 +59,32 @@ def diffuse_material(
     return mat
 
 
+def node_material(name: str) -> tuple[bpy.types.Material, bpy.types.NodeTree, bpy.types.Node]:
+    """A material with an empty node tree but its Material Output: (material, tree, output)."""
+    mat = bpy.data.materials.new(name)
+    nt = compat.node_tree(mat)
+    nt.nodes.clear()
+    return mat, nt, nt.nodes.new("ShaderNodeOutputMaterial")
+
+
+def add_shader_panel(
+    name: str, rho: float, colour: Sequence[float], strength: float
+) -> tuple[bpy.types.Material, bpy.types.Node]:
+    """The usual glowing panel: Diffuse BSDF (ρ) + Emission (colour × strength) through an Add
+    Shader; returns the material and its Emission node."""
+    mat, nt, out = node_material(name)
+    d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    d.inputs["Color"].default_value = (rho, rho, rho, 1.0)
+    e = nt.nodes.new("ShaderNodeEmission")
+    e.inputs["Color"].default_value = (*colour, 1.0)
+    e.inputs["Strength"].default_value = strength
+    add = nt.nodes.new("ShaderNodeAddShader")
+    nt.links.new(d.outputs[0], add.inputs[0])
+    nt.links.new(e.outputs[0], add.inputs[1])
+    nt.links.new(add.outputs[0], out.inputs["Surface"])
+    return mat, e
+
+
 def grid_box(name: str, size: float = 1.0, divisions: int = 1, inward: bool = False) -> bpy.types.Object:
     """An axis-aligned cube of edge ``size`` centred on the origin, each side a d×d quad grid.
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
-from blender_helpers import box_arrays, mesh_object
+from blender_helpers import add_shader_panel, box_arrays, mesh_object, node_material
 
 from space_time_radiosity.blender import compat
 from space_time_radiosity.core.settings import QUALITY_PRESETS
@@ -84,39 +84,17 @@ class Result:
 # --------------------------------------------------------------------------------- materials
 
 
-def _material(name: str) -> tuple[bpy.types.Material, bpy.types.NodeTree, bpy.types.Node]:
-    mat = bpy.data.materials.new(name)
-    nt = compat.node_tree(mat)
-    nt.nodes.clear()
-    return mat, nt, nt.nodes.new("ShaderNodeOutputMaterial")
-
-
 def diffuse(name: str, rho: Sequence[float]) -> bpy.types.Material:
-    mat, nt, out = _material(name)
+    mat, nt, out = node_material(name)
     d = nt.nodes.new("ShaderNodeBsdfDiffuse")
     d.inputs["Color"].default_value = (*rho, 1.0)
     nt.links.new(d.outputs[0], out.inputs["Surface"])
     return mat
 
 
-def add_shader_panel(name: str, rho: float, colour: Vec3, strength: float) -> tuple[bpy.types.Material, bpy.types.Node]:
-    """Diffuse BSDF + Emission through an Add Shader; returns the material and the Emission node."""
-    mat, nt, out = _material(name)
-    d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    d.inputs["Color"].default_value = (rho, rho, rho, 1.0)
-    e = nt.nodes.new("ShaderNodeEmission")
-    e.inputs["Color"].default_value = (*colour, 1.0)
-    e.inputs["Strength"].default_value = strength
-    add = nt.nodes.new("ShaderNodeAddShader")
-    nt.links.new(d.outputs[0], add.inputs[0])
-    nt.links.new(e.outputs[0], add.inputs[1])
-    nt.links.new(add.outputs[0], out.inputs["Surface"])
-    return mat, e
-
-
 def principled(name: str, base: Vec3) -> bpy.types.Material:
     """A Principled BSDF with its default specular layer (Specular IOR Level as created), roughness 0.5."""
-    mat, nt, out = _material(name)
+    mat, nt, out = node_material(name)
     p = nt.nodes.new("ShaderNodeBsdfPrincipled")
     p.inputs["Base Color"].default_value = (*base, 1.0)
     p.inputs["Roughness"].default_value = 0.5
@@ -132,7 +110,7 @@ def image_material(name: str, texels: np.ndarray) -> bpy.types.Material:
     px[..., :3] = texels
     img.pixels.foreach_set(px.ravel())
     img.pack()
-    mat, nt, out = _material(name)
+    mat, nt, out = node_material(name)
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = img
     tex.interpolation = "Linear"

@@ -6,7 +6,14 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
-from blender_helpers import box_arrays, diffuse_material, mesh_object, read_radiance, snapshot
+from blender_helpers import (
+    add_shader_panel,
+    diffuse_material,
+    mesh_object,
+    node_material,
+    read_radiance,
+    snapshot,
+)
 
 from space_time_radiosity.blender import compat, export
 from space_time_radiosity.properties import bake_settings
@@ -14,28 +21,6 @@ from space_time_radiosity.properties import bake_settings
 
 def _export():
     return export.export_scene(bpy.context, bake_settings(bpy.context.scene))
-
-
-def _material(name: str) -> tuple[bpy.types.Material, bpy.types.NodeTree, bpy.types.Node]:
-    mat = bpy.data.materials.new(name)
-    nt = compat.node_tree(mat)
-    nt.nodes.clear()
-    return mat, nt, nt.nodes.new("ShaderNodeOutputMaterial")
-
-
-def _diffuse_plus_emission(name: str, rho: float, colour, strength: float) -> tuple[bpy.types.Material, bpy.types.Node]:
-    """The usual glowing panel: Diffuse BSDF + Emission through an Add Shader."""
-    mat, nt, out = _material(name)
-    d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    d.inputs["Color"].default_value = (rho, rho, rho, 1.0)
-    e = nt.nodes.new("ShaderNodeEmission")
-    e.inputs["Color"].default_value = (*colour, 1.0)
-    e.inputs["Strength"].default_value = strength
-    add = nt.nodes.new("ShaderNodeAddShader")
-    nt.links.new(d.outputs[0], add.inputs[0])
-    nt.links.new(e.outputs[0], add.inputs[1])
-    nt.links.new(add.outputs[0], out.inputs["Surface"])
-    return mat, e
 
 
 def _plane(name: str, mat: bpy.types.Material, x: float = 0.0) -> bpy.types.Object:
@@ -46,8 +31,8 @@ def _plane(name: str, mat: bpy.types.Material, x: float = 0.0) -> bpy.types.Obje
 
 
 def test_add_and_mix_shaders_are_followed(empty_scene):
-    add, _ = _diffuse_plus_emission("Panel", 0.5, (1.0, 0.5, 0.25), 4.0)
-    mix, nt, out = _material("Mix")
+    add, _ = add_shader_panel("Panel", 0.5, (1.0, 0.5, 0.25), 4.0)
+    mix, nt, out = node_material("Mix")
     red = nt.nodes.new("ShaderNodeBsdfDiffuse")
     red.inputs["Color"].default_value = (0.8, 0.0, 0.0, 1.0)
     glow = nt.nodes.new("ShaderNodeEmission")
@@ -90,7 +75,7 @@ def _textured_plane(empty_scene) -> bpy.types.Object:
     """Two quads whose UVs sit inside the left (red) and right (blue) halves of a 4×1 image."""
     img = bpy.data.images.new("Halves", 4, 1, float_buffer=True)
     img.pixels.foreach_set(np.array([1, 0, 0, 1] * 2 + [0, 0, 1, 1] * 2, np.float32) * 0.5)
-    mat, nt, out = _material("Textured")
+    mat, nt, out = node_material("Textured")
     tex = nt.nodes.new("ShaderNodeTexImage")
     tex.image = img
     tex.interpolation = "Closest"
@@ -125,7 +110,7 @@ def test_image_texture_per_face_through_cycles(empty_scene):
 
 
 def test_colour_attribute_is_averaged_per_face(empty_scene):
-    mat, nt, out = _material("Painted")
+    mat, nt, out = node_material("Painted")
     attr_node = nt.nodes.new("ShaderNodeVertexColor")
     attr_node.layer_name = "Paint"
     bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
@@ -154,7 +139,7 @@ def _key_linear(socket: bpy.types.NodeSocket, frames_values) -> None:
 def test_keyframed_emission_strength_is_followed_per_frame(empty_scene):
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 1, 9
-    mat, emission = _diffuse_plus_emission("Ramp", 0.5, (1.0, 0.5, 0.25), 1.0)
+    mat, emission = add_shader_panel("Ramp", 0.5, (1.0, 0.5, 0.25), 1.0)
     _key_linear(emission.inputs["Strength"], [(1, 1.0), (9, 3.0)])
     scene.frame_set(1)
     _plane("Lamp", mat)
@@ -209,7 +194,7 @@ def _sphere_errors(quality: str, frames: int = 12) -> tuple[np.ndarray, np.ndarr
     scene.frame_start, scene.frame_end = 1, frames
     scene.sthr.quality = quality
     ob = _sphere(48, 24)
-    cap_mat, emission = _diffuse_plus_emission("Cap", 0.5, (1.0, 1.0, 1.0), 1.0)
+    cap_mat, emission = add_shader_panel("Cap", 0.5, (1.0, 1.0, 1.0), 1.0)
     _key_linear(emission.inputs["Strength"], [(1, 1.0), (frames, 3.0)])
     ob.data.materials.append(diffuse_material("Wall", (0.5, 0.5, 0.5), principled=False))
     ob.data.materials.append(cap_mat)

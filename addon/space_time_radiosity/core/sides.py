@@ -225,13 +225,17 @@ def choose_sides(meshes: Sequence, light_points: np.ndarray, mode: str, suns: bo
     return notes
 
 
+def _corners(points: np.ndarray) -> np.ndarray:
+    """The 8 corners of the axis-aligned box of ``points`` (none for no points)."""
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+
+
 def _box_corners(m) -> np.ndarray:
     """The 8 corners of an object's world bounding box at the first frame."""
-    w = _world_vertices(m)
-    if len(w) == 0:
-        return np.zeros((0, 3))
-    lo, hi = w.min(axis=0), w.max(axis=0)
-    return np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return _corners(_world_vertices(m))
 
 
 def _world_vertices(m) -> np.ndarray:
@@ -283,10 +287,8 @@ def enclosing_mesh(meshes: Sequence) -> str | None:
 
 def _box_corners_over_frames(m) -> np.ndarray:
     """The corners of an object's world bounding box at every frame."""
-    v = np.asarray(m.vertices, dtype=np.float64)
-    if len(v) == 0:
-        return np.zeros((0, 3))
-    lo, hi = v.min(axis=0), v.max(axis=0)
-    corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    corners = _corners(np.asarray(m.vertices, dtype=np.float64))
+    if len(corners) == 0:
+        return corners
     w = np.asarray(m.world_from_object, dtype=np.float64).reshape(-1, 4, 4)
     return np.einsum("fij,cj->fci", w[:, :3, :3], corners).reshape(-1, 3) + np.repeat(w[:, :3, 3], 8, axis=0)

@@ -382,10 +382,7 @@ impl Transport {
             *cast += 1;
             vis.visible(x, p, [recv, recv])
         };
-        let probe: Vec<bool> = [0, 2, 4, 6]
-            .iter()
-            .map(|&k| seen(point(1, k), cast))
-            .collect();
+        let probe = [0, 2, 4, 6].map(|k| seen(point(1, k), cast));
         if probe.iter().all(|b| *b) {
             return 1.0;
         }
@@ -600,6 +597,20 @@ impl Transport {
                 masks: std::cell::RefCell::new(Vec::new()),
             }
         });
+        // What one receiver point gathers, and the occluders to test at t, with or without the
+        // memo of static verdicts.
+        let snapshot_at = |t: f64| match &sky_memo {
+            Some(m) => self.visibility.at_listed(t, &m.moving),
+            None => self.snapshot(t, occluders),
+        };
+        let gathered = |st: &LightState,
+                        x: DVec3,
+                        n: DVec3,
+                        vis: Option<&dyn VisibilityAt>,
+                        n_cast: &mut u64| match &sky_memo {
+            Some(m) => self.sky_with_memo(st, x, n, recv, p.two_sided, m, vis, n_cast),
+            None => self.light_with(li, st, x, n, recv, p.two_sided, vis, n_cast),
+        };
         let cast = std::cell::Cell::new(0u64);
         let eval_mean = |t: f64| -> [f64; 3] {
             let mut acc = [0.0; 3];
@@ -611,10 +622,7 @@ impl Transport {
             if self.lights[li].misses(&st, &poly[..count], f.normal, p.two_sided) {
                 return acc;
             }
-            let vis = match &sky_memo {
-                Some(m) => self.visibility.at_listed(t, &m.moving),
-                None => self.snapshot(t, occluders),
-            };
+            let vis = snapshot_at(t);
             let mut n_cast = 0;
             // A point or spot light's irradiance varies over the receiver on the scale of its
             // distance to the receiver's plane: cells no larger than twice that distance (a
@@ -624,28 +632,7 @@ impl Transport {
                 .position
                 .map_or(f64::INFINITY, |q| f.normal.dot(q - poly[0]).abs());
             for (x, w) in self.receiver_points(&f, &ek.region, dist, false) {
-                let v = match &sky_memo {
-                    Some(m) => self.sky_with_memo(
-                        &st,
-                        x,
-                        f.normal,
-                        recv,
-                        p.two_sided,
-                        m,
-                        vis.as_deref(),
-                        &mut n_cast,
-                    ),
-                    None => self.light_with(
-                        li,
-                        &st,
-                        x,
-                        f.normal,
-                        recv,
-                        p.two_sided,
-                        vis.as_deref(),
-                        &mut n_cast,
-                    ),
-                };
+                let v = gathered(&st, x, f.normal, vis.as_deref(), &mut n_cast);
                 for c in 0..3 {
                     acc[c] += w * v[c];
                 }
@@ -686,34 +673,11 @@ impl Transport {
             let st = self.lights[li]
                 .state(t, self.clock.fps)
                 .filter(|st| !self.lights[li].misses(st, &poly[..count], f.normal, p.two_sided));
-            let vis = match (&st, &sky_memo) {
-                (None, _) => None,
-                (Some(_), Some(m)) => self.visibility.at_listed(t, &m.moving),
-                (Some(_), None) => self.snapshot(t, occluders),
-            };
+            let vis = st.as_ref().and_then(|_| snapshot_at(t));
             for (c, ab) in pts.iter().enumerate() {
                 let x = f.point(ek.region.to_face(ab[0], ab[1]));
-                let d = st.as_ref().map_or([0.0; 3], |st| match &sky_memo {
-                    Some(m) => self.sky_with_memo(
-                        st,
-                        x,
-                        f.normal,
-                        recv,
-                        p.two_sided,
-                        m,
-                        vis.as_deref(),
-                        &mut n_cast,
-                    ),
-                    None => self.light_with(
-                        li,
-                        st,
-                        x,
-                        f.normal,
-                        recv,
-                        p.two_sided,
-                        vis.as_deref(),
-                        &mut n_cast,
-                    ),
+                let d = st.as_ref().map_or([0.0; 3], |st| {
+                    gathered(st, x, f.normal, vis.as_deref(), &mut n_cast)
                 });
                 let mut e_sum = 0.0;
                 for ch in 0..3 {
