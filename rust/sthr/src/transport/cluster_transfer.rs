@@ -144,31 +144,38 @@ struct PointGeom {
     geos: Vec<f64>,
     /// Σ_j g_j for a cluster emitter; the point-to-polygon factor F(x, n → P_l) for a face.
     total: f64,
-    /// For a cluster emitter: the (up to 8) members with the largest g_j > 0, largest first
-    /// (ties by member position), which get the shadow rays of Ṽ.
-    top: Vec<usize>,
+    /// For a cluster emitter: the members that get the shadow rays of Ṽ, each with the share
+    /// of Σ_j β_j g_j it stands for: eight picks at the quantiles of the cumulative β_j g_j in
+    /// member order ([`crate::cluster::quantile_picks`]), a stratified sample of the members
+    /// by what they send to x.
+    picks: Vec<(usize, f64)>,
 }
 
 impl Transport {
     /// Brightness β_j of each member of an emitting cluster: its largest channel of time-mean
-    /// radiance; where every member is dark (no light has reached them yet), 1 for the members
-    /// that can ever send light (ρ > 0 or emission) and 0 for the others.
+    /// radiance, at least a hundredth of the brightest member's for the members that can ever
+    /// send light (ρ > 0 or emission; 1 for them where every member is still dark), 0 for the
+    /// others.
     pub(crate) fn member_brightness(&self, h: &Hierarchy, c: &crate::cluster::Cluster) -> Vec<f64> {
         let b: Vec<f64> = c
             .members
             .iter()
             .map(|&m| (0..3).map(|ch| h.get(m).b[ch][0]).fold(0.0, f64::max))
             .collect();
-        if b.iter().any(|v| *v > 0.0) {
-            return b;
-        }
+        let can_send = |m: ElemId| {
+            let p = &self.patches[h.get(m).patch as usize];
+            p.rho.iter().any(|v| *v > 0.0) || p.emission.iter().any(|v| *v > 0.0)
+        };
+        let top = b.iter().copied().fold(0.0, f64::max);
+        // Members that can send light but have none yet (indirect light not arrived when the
+        // link is computed) keep a hundredth of the brightest: at zero, where every lit member
+        // is coplanar with the receiver, no member got a shadow ray and the link carried nothing
+        // for the rest of the solve (a right wall's corner cluster lost 5 % of its light).
+        let floor = if top > 0.0 { 0.01 * top } else { 1.0 };
         c.members
             .iter()
-            .map(|&m| {
-                let p = &self.patches[h.get(m).patch as usize];
-                let bright = p.rho.iter().any(|v| *v > 0.0) || p.emission.iter().any(|v| *v > 0.0);
-                f64::from(u8::from(bright))
-            })
+            .zip(b)
+            .map(|(&m, v)| if can_send(m) { v.max(floor) } else { v })
             .collect()
     }
 
@@ -355,12 +362,19 @@ impl Transport {
                         (a, b) = (1.0 - a, 1.0 - b);
                     }
                     let x = face.point(el.region.to_face(a, b));
-                    pts.push((
-                        x,
-                        (c_emit - x).normalize_or_zero(),
-                        el.patch,
-                        share / total / count as f64,
-                    ));
+                    // The member's own normal (turned towards the emitter on a two-sided
+                    // member): the emitter members' weights and Ṽ are then what this member
+                    // receives. (With the normal towards the emitter's centre, every sample
+                    // point weighed the emitter's members as a receiver facing them all would,
+                    // and the mix of their radiance was off by up to 5 % on the walls of a room.)
+                    let normal = if self.patches[el.patch as usize].two_sided
+                        && face.normal.dot(c_emit - x) < 0.0
+                    {
+                        -face.normal
+                    } else {
+                        face.normal
+                    };
+                    pts.push((x, normal, el.patch, share / total / count as f64));
                 }
             }
             pts
@@ -391,22 +405,16 @@ impl Transport {
                 .map(|&(x, n, _, _)| {
                     let geos = geo_members.factors_to(x, n);
                     let total: f64 = geos.iter().sum();
-                    // The (up to 8) largest contributors β_j g_j > 0, largest first, under the
-                    // strict order (β_j g_j descending, then j): kept sorted while scanning.
-                    let mut top: Vec<usize> = Vec::with_capacity(9);
-                    if total > 0.0 {
-                        let c = |j: usize| beta[j] * geos[j];
-                        let before =
-                            |a: usize, b: usize| c(b).total_cmp(&c(a)).then(a.cmp(&b)).is_lt();
-                        for j in 0..geos.len() {
-                            if c(j) > 0.0 && (top.len() < 8 || before(j, top[7])) {
-                                let at = top.partition_point(|&i| before(i, j));
-                                top.insert(at, j);
-                                top.truncate(8);
-                            }
-                        }
-                    }
-                    PointGeom { geos, total, top }
+                    // Eight stratified picks by β_j g_j. (The eight largest contributors are
+                    // a biased sample: from under a lamp hung below a ceiling they are the
+                    // ceiling faces the lamp hides.)
+                    let picks = if total > 0.0 {
+                        let carried: Vec<f64> = geos.iter().zip(beta).map(|(g, b)| b * g).collect();
+                        crate::cluster::quantile_picks(&carried, 8)
+                    } else {
+                        Vec::new()
+                    };
+                    PointGeom { geos, total, picks }
                 })
                 .collect()
         } else {
@@ -419,7 +427,7 @@ impl Transport {
                 .map(|&(x, n, _, _)| PointGeom {
                     geos: Vec::new(),
                     total: point_to_polygon(x, n, &poly[..cnt], f.normal, two),
-                    top: Vec::new(),
+                    picks: Vec::new(),
                 })
                 .collect()
         };
@@ -648,12 +656,12 @@ impl Transport {
                     // (members close to x) is scaled down to c.
                     let capped = pg.total.min(cap);
                     let scale = capped / pg.total;
-                    // Visibility Ṽ: shadow rays to the (up to 8) members that contribute most,
-                    // weighted by their contribution β_j g_j (weighted by g_j alone, the black
-                    // ceiling faces a lamp hides set the lamp's own Ṽ).
+                    // Visibility Ṽ: shadow rays to the members picked in proportion to what
+                    // they send, β_j g_j (by g_j alone, the black ceiling faces a lamp hides
+                    // set the lamp's own Ṽ), each weighted by the share it stands for.
                     let rpatch = &self.patches[rp as usize];
                     let (mut seen, mut wsum) = (0.0, 0.0);
-                    for &j in &pg.top {
+                    for &(j, share) in &pg.picks {
                         let e = c.members[j];
                         let ep = &self.patches[h.get(e).patch as usize];
                         if rays.visible(
@@ -662,9 +670,9 @@ impl Transport {
                             geom.emit_at[j],
                             [(rpatch.object, rpatch.face), (ep.object, ep.face)],
                         ) {
-                            seen += beta[j] * pg.geos[j];
+                            seen += share;
                         }
-                        wsum += beta[j] * pg.geos[j];
+                        wsum += share;
                     }
                     let v = if wsum > 0.0 { seen / wsum } else { 0.0 };
                     for (nw, geo) in node_w.iter_mut().zip(&pg.geos) {
@@ -772,5 +780,114 @@ impl Transport {
             near,
             constant,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cluster::{Clusters, CLUSTER_BIT};
+    use crate::geometry::Region;
+    use crate::scene::{Scene, IDENTITY};
+    use crate::scenes::quad_mesh;
+    use crate::settings::Settings;
+
+    /// A wall face R, a face A beside it on the same wall that is lit, and a floor face C
+    /// that reflects but has no light yet, as when a link is made before the indirect light
+    /// has arrived. Returns the transport, the hierarchy (A lit) and the root cluster.
+    fn wall_and_floor() -> (Transport, Hierarchy, Clusters) {
+        let mut s = Scene::new(1, 1, 24.0);
+        let faces = [
+            (
+                "R",
+                [
+                    [0.0, 0.0, 2.0],
+                    [0.0, 0.2, 2.0],
+                    [0.0, 0.2, 2.2],
+                    [0.0, 0.0, 2.2],
+                ],
+            ),
+            (
+                "A",
+                [
+                    [0.0, 0.4, 2.0],
+                    [0.0, 0.6, 2.0],
+                    [0.0, 0.6, 2.2],
+                    [0.0, 0.4, 2.2],
+                ],
+            ),
+            (
+                "C",
+                [
+                    [1.0, 0.0, 0.0],
+                    [1.2, 0.0, 0.0],
+                    [1.2, 0.2, 0.0],
+                    [1.0, 0.2, 0.0],
+                ],
+            ),
+        ];
+        for (name, corners) in faces {
+            s.add_object(name, quad_mesh(corners), [0.5; 3], [0.0; 3], vec![IDENTITY]);
+        }
+        let st = Settings::default();
+        let clock = Clock {
+            duration: s.frames.duration(),
+            fps: s.frames.fps,
+            fixed: None,
+            max_level: 0,
+        };
+        let tr = Transport::new(
+            &s,
+            clock,
+            1,
+            st.space_points,
+            st.time_points_used(),
+            st.visibility_points,
+            &[],
+        );
+        let mut h = Hierarchy::new(1);
+        for p in 0..tr.patches.len() as u32 {
+            let region = Region::whole(tr.patches[p as usize].n as usize);
+            let area = tr.region_area(p, &region, Interval::ROOT);
+            h.add_root(p, region, area, tr.emission(p, Interval::ROOT));
+        }
+        h.elements[1].b = [[1.0; MAX_ORDER]; 3];
+        let cl = Clusters::with_root(&tr, &h);
+        (tr, h, cl)
+    }
+
+    /// The link from a cluster to a face carries the light of a member that is still dark when
+    /// the link is computed: C gets a shadow ray and its weight, and the link's factor is R's
+    /// form factor to C. (At brightness 0 it got neither, since the only lit member is coplanar
+    /// with the receiver; the link then carried nothing for the rest of the solve.) C is 2.4 m
+    /// from R, twelve times their size, where the point-to-point factor between sample points and
+    /// C's centroid is within (0.2/2.4)² < 1 % of the exact one: the tolerance is 2 %.
+    #[test]
+    fn a_member_without_light_yet_keeps_its_weight() {
+        let (tr, h, cl) = wall_and_floor();
+        let normal = |p: u32| tr.place(p, 0.0).normal;
+        assert!(normal(0).dot(DVec3::X) > 0.999 && normal(2).dot(DVec3::Z) > 0.999);
+        let members = &cl.get(CLUSTER_BIT).members;
+        let c = members
+            .iter()
+            .position(|&m| m == 2)
+            .expect("C in the cluster");
+        let t = tr.cluster_transfer(&h, &cl, 0, CLUSTER_BIT, Interval::ROOT);
+        assert!(t.emit_weights[c] > 0.0, "C's weight {:?}", t.emit_weights);
+        let total: f64 = t.emit_weights.iter().map(|w| f64::from(*w)).sum();
+        let share_c = f64::from(t.emit_weights[c]) / total;
+        // What R gathers once C shines with radiance 1 and the others are dark.
+        let gathered = t.matrix[0][0] * share_c;
+        let (fc, el) = (tr.place(2, 0.0), h.get(2));
+        let exact = {
+            let r = h.get(0);
+            let fr = tr.place(0, 0.0);
+            let x = fr.centroid(&r.region);
+            tr.unoccluded_factor(x, fr.normal, 0, &fc, &el.region, 2)
+        };
+        assert!(
+            (gathered - exact).abs() <= 0.02 * exact,
+            "gathered {gathered} against the form factor {exact}"
+        );
     }
 }
