@@ -27,6 +27,18 @@ pub struct ClusterTransfer {
     pub constant: bool,
 }
 
+/// Within NEAR·√A of a member's centroid (√A: the side of a square member) the point-to-point
+/// kernel A cosθ cosθ′ / (π r²) is replaced by the exact point-to-polygon factor. Against a
+/// 300 × 300 quadrature of a square, the point-to-point kernel is +67 % from the centre of a
+/// face to the face beside it at a right angle; at 2, 3 and 4 sides' distance +15, +7 and +4 %
+/// (a perpendicular face) and −3.5, −2 and −1 % (a facing one, 45° off axis). The regularised
+/// A cosθ cosθ′ / (π r² + A), exact on the axis of a disc, is 11 and 5 % low off axis at 2 and
+/// 3 sides; it made the links from clusters to faces 3–7 % dark in the lit room.
+const NEAR: f64 = 3.0;
+
+/// A member's placed polygon: corners, corner count, normal, two-sidedness.
+type PlacedPolygon = ([DVec3; 4], usize, DVec3, bool);
+
 /// Cluster members (centroid, normal, area, two-sidedness) in structure-of-arrays form, so that
 /// the point-to-point kernels over many members vectorise. Each value is computed with the same
 /// operations in the same order as the scalar form g = A cosθ_x cosθ_y / (π r²) (with
@@ -61,9 +73,11 @@ impl Members {
     }
 
     /// g_j = A_j max(cosθ_x, 0) max(cosθ_j, 0) / (π r_j²) from each member j (the emitters) to a
-    /// receiver point x with normal n; cosθ_j is taken as |cosθ_j| for a two-sided member.
+    /// receiver point x with normal n; cosθ_j is taken as |cosθ_j| for a two-sided member. For
+    /// members nearer than [`NEAR`] √A_j, where that point-to-point kernel is off by more than
+    /// a few per cent, `exact(j)`: the point-to-polygon factor F(x, n → P_j).
     #[inline(never)]
-    fn factors_to(&self, x: DVec3, n: DVec3) -> Vec<f64> {
+    fn factors_to(&self, x: DVec3, n: DVec3, exact: &dyn Fn(usize) -> f64) -> Vec<f64> {
         let [yx, yy, yz] = &self.x;
         let [nx, ny, nz] = &self.n;
         let len = self.area.len();
@@ -75,7 +89,13 @@ impl Members {
             let cx = ((n.x * dx + n.y * dy + n.z * dz) / r).max(0.0);
             let cy = -(nx[j] * dx + ny[j] * dy + nz[j] * dz) / r;
             let cy = if self.two_sided[j] { cy.abs() } else { cy };
-            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2 + self.area[j]);
+            out[j] = self.area[j] * cx * cy.max(0.0) / (std::f64::consts::PI * r2);
+        }
+        for (j, o) in out.iter_mut().enumerate() {
+            let d = DVec3::new(yx[j], yy[j], yz[j]) - x;
+            if d.length_squared() < NEAR * NEAR * self.area[j] {
+                *o = exact(j);
+            }
         }
         out
     }
@@ -401,9 +421,27 @@ impl Transport {
                 )
             }));
             emit_at = fl.iter().map(|&(y, _)| y).collect();
+            // The placed polygons of the members some sample point is near, placed once.
+            let polygons: Vec<std::cell::OnceCell<PlacedPolygon>> = (0..c.members.len())
+                .map(|_| std::cell::OnceCell::new())
+                .collect();
             pts.iter()
                 .map(|&(x, n, _, _)| {
-                    let geos = geo_members.factors_to(x, n);
+                    let exact = |j: usize| {
+                        let (poly, cnt, normal, two) = polygons[j].get_or_init(|| {
+                            let el = h.get(c.members[j]);
+                            let f = self.place(el.patch, t);
+                            let (poly, cnt) = f.polygon(&el.region);
+                            (
+                                poly,
+                                cnt,
+                                f.normal,
+                                self.patches[el.patch as usize].two_sided,
+                            )
+                        });
+                        point_to_polygon(x, n, &poly[..*cnt], *normal, *two)
+                    };
+                    let geos = geo_members.factors_to(x, n, &exact);
                     let total: f64 = geos.iter().sum();
                     // Eight stratified picks by β_j g_j. (The eight largest contributors are
                     // a biased sample: from under a lamp hung below a ceiling they are the
