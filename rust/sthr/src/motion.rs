@@ -7,8 +7,18 @@
 //! without more information. Past the last frame (t ∈ [t_{N−1}, N/fps)) the last segment is
 //! extrapolated, so linear motions stay linear over the whole animation domain.
 
-use crate::scene::{Matrix4, IDENTITY};
 use glam::{DAffine3, DMat3, DQuat, DVec3};
+
+/// A row-major 4×4 affine matrix (Blender's `matrix_world` layout, last row 0 0 0 1).
+pub type Matrix4 = [[f64; 4]; 4];
+
+/// The identity matrix.
+pub const IDENTITY: Matrix4 = [
+    [1.0, 0.0, 0.0, 0.0],
+    [0.0, 1.0, 0.0, 0.0],
+    [0.0, 0.0, 1.0, 0.0],
+    [0.0, 0.0, 0.0, 1.0],
+];
 
 /// A decomposed affine transform: translation, rotation and per-axis scale.
 #[derive(Debug, Clone, Copy, PartialEq)]

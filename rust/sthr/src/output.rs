@@ -34,6 +34,15 @@ pub struct Part {
     pub gather_eps: f64,
 }
 
+/// Where a link's light comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// Another element.
+    Element(crate::hierarchy::ElemId),
+    /// An analytic light (index in the scene).
+    Light(u32),
+}
+
 /// A link kept for the final gather: its receiver, its source and the value it gathered over
 /// the receiver (time coefficients per channel, I_kl·B_l or a light's vector).
 #[derive(Debug, Clone)]
@@ -41,7 +50,7 @@ pub struct GatherLink {
     /// Receiver element.
     pub receiver: crate::hierarchy::ElemId,
     /// Emitter element or light.
-    pub source: crate::solve::Source,
+    pub source: Source,
     /// Gathered value over the receiver.
     pub value: Rgb,
     /// An element link's mean factor ḡ = I_kl[0][0], for its time-detail deposit
@@ -104,7 +113,7 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
             // What the link put in the leaf beyond its value pushed down: its time detail.
             let mut detail = [0.0; 3];
             let point = match g.source {
-                crate::solve::Source::Element(e) => {
+                Source::Element(e) => {
                     detail = crate::time_detail::deposit_at(
                         h,
                         id,
@@ -120,9 +129,7 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
                         [0.0; 3]
                     }
                 }
-                crate::solve::Source::Light(li) => {
-                    tr.point_from_light(li as usize, patch, x, n, t, &*vis)
-                }
+                Source::Light(li) => tr.point_from_light(li as usize, patch, x, n, t, &*vis),
             };
             for ch in 0..3 {
                 let mean: f64 = (0..tr.order)

@@ -55,16 +55,8 @@ pub struct Mesh {
     pub face_indices: Vec<u32>,
 }
 
-/// A row-major 4×4 affine matrix (Blender's `matrix_world` layout, last row 0 0 0 1).
-pub type Matrix4 = [[f64; 4]; 4];
-
-/// The identity matrix.
-pub const IDENTITY: Matrix4 = [
-    [1.0, 0.0, 0.0, 0.0],
-    [0.0, 1.0, 0.0, 0.0],
-    [0.0, 0.0, 1.0, 0.0],
-    [0.0, 0.0, 0.0, 1.0],
-];
+/// The 4×4 matrices of the scene format are defined with the rigid motions that read them.
+pub use crate::motion::{Matrix4, IDENTITY};
 
 /// A translation matrix.
 #[must_use]

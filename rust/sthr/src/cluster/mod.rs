@@ -28,6 +28,8 @@
 //! elements over that interval, split in time as needed (the contained surface duplicated).
 
 pub mod control;
+mod transfer;
+pub use transfer::ClusterTransfer;
 
 use crate::basis::Interval;
 use crate::hierarchy::{ElemId, Hierarchy, Rgb, ZERO};

@@ -34,14 +34,8 @@ mod link;
 mod refine;
 mod verdict;
 
-/// Where a link's light comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Source {
-    /// Another element.
-    Element(ElemId),
-    /// An analytic light (index in the scene).
-    Light(u32),
-}
+/// Where a link's light comes from (defined with the final gather's links, which carry it too).
+pub use crate::output::Source;
 
 /// A link from a source to a receiver element.
 #[derive(Debug, Clone)]

@@ -787,7 +787,7 @@ fn orthonormal_basis(n: DVec3) -> (DVec3, DVec3) {
 pub const SPHERE_RAYS: usize = 16;
 
 /// SplitMix64: a fixed, fast 64-bit mix for deterministic jitter.
-pub(super) fn splitmix64(mut z: u64) -> u64 {
+pub(crate) fn splitmix64(mut z: u64) -> u64 {
     z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);

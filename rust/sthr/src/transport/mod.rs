@@ -19,10 +19,9 @@ use crate::visibility::{SceneVisibility, Shaft, Visibility, VisibilityAt};
 use glam::DVec3;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-mod cluster_transfer;
 mod lights;
-pub use cluster_transfer::ClusterTransfer;
-use lights::{lerp_track, splitmix64};
+use lights::lerp_track;
+pub(crate) use lights::splitmix64;
 pub use lights::{LightTrack, LightTransfer, ENV_DIRECTIONS, ENV_RINGS, ENV_WEDGES, SPHERE_RAYS};
 
 /// Control times per interval used by the oracle: {0, ¼, ½, ¾, 1}·|T| + α (theory §3.2): they
@@ -170,7 +169,7 @@ pub struct Transport {
     quad_vis: Rule2,
     tri_control: Vec<[f64; 2]>,
     quad_control: Vec<[f64; 2]>,
-    time_rule: Rule1,
+    pub(crate) time_rule: Rule1,
     far: f64,
     /// Swept world boxes of the moving objects: per object, per level, per index.
     swept: Vec<Option<SweptLevels>>,
@@ -181,9 +180,9 @@ pub struct Transport {
 }
 
 /// The objects that may block a link's shadow rays and the link's shaft (DESIGN.md §5).
-struct Occluders {
+pub(crate) struct Occluders {
     shaft: Shaft,
-    objects: Vec<u32>,
+    pub(crate) objects: Vec<u32>,
 }
 
 /// The shadow rays of one link over its time nodes (DESIGN.md §5). Without occluders (culling
@@ -193,7 +192,7 @@ struct Occluders {
 /// pass, and reused, and only the moving candidates whose box at t meets the shaft are tested
 /// per time. A pass must visit the same (x, y) pairs in the same order each time, which holds
 /// for two static ends (their points do not depend on t).
-struct LinkRays<'a> {
+pub(crate) struct LinkRays<'a> {
     tr: &'a Transport,
     occluders: Option<&'a Occluders>,
     /// Static ends with culling: the static candidates' snapshot, the moving candidates, and
@@ -211,7 +210,11 @@ struct Memo<'a> {
 }
 
 impl<'a> LinkRays<'a> {
-    fn new(tr: &'a Transport, occluders: Option<&'a Occluders>, static_ends: bool) -> Self {
+    pub(crate) fn new(
+        tr: &'a Transport,
+        occluders: Option<&'a Occluders>,
+        static_ends: bool,
+    ) -> Self {
         let memo = occluders.filter(|_| static_ends).map(|o| {
             let (statics, moving): (Vec<u32>, Vec<u32>) = o
                 .objects
@@ -237,7 +240,7 @@ impl<'a> LinkRays<'a> {
     }
 
     /// Start a pass at time t: the snapshot of what must be tested at t (None: nothing).
-    fn begin(&mut self, t: f64) -> Option<Box<dyn VisibilityAt + 'a>> {
+    pub(crate) fn begin(&mut self, t: f64) -> Option<Box<dyn VisibilityAt + 'a>> {
         match (&mut self.memo, self.occluders) {
             (Some(m), Some(o)) => {
                 m.cursor = 0;
@@ -252,7 +255,7 @@ impl<'a> LinkRays<'a> {
     }
 
     /// The verdict for the segment a → b in the current pass.
-    fn visible(
+    pub(crate) fn visible(
         &mut self,
         snapshot: Option<&dyn VisibilityAt>,
         a: DVec3,
@@ -287,7 +290,7 @@ impl<'a> LinkRays<'a> {
     }
 
     /// End a pass: count its rays.
-    fn end(&mut self) {
+    pub(crate) fn end(&mut self) {
         self.tr.rays.fetch_add(self.cast, Ordering::Relaxed);
         self.cast = 0;
     }
@@ -685,7 +688,12 @@ impl Transport {
 
     /// Objects that may block a shadow ray inside `shaft` during `iv` (the faces `ends`
     /// excepted): see [`SceneVisibility::shaft_candidates`].
-    fn candidates(&self, shaft: Shaft, iv: Interval, ends: [(u32, u32); 2]) -> Occluders {
+    pub(crate) fn candidates(
+        &self,
+        shaft: Shaft,
+        iv: Interval,
+        ends: [(u32, u32); 2],
+    ) -> Occluders {
         let objects = self
             .visibility
             .shaft_candidates(&shaft, self.span(iv), ends, |oi| self.swept_box(oi, iv));
@@ -694,7 +702,7 @@ impl Transport {
 
     /// Whether every object in `objects` moves with `motion` (None: is static), so that it
     /// keeps its place relative to a link's ends that move that way.
-    fn all_move_with(&self, objects: &[u32], motion: Option<u32>) -> bool {
+    pub(crate) fn all_move_with(&self, objects: &[u32], motion: Option<u32>) -> bool {
         objects.iter().all(|&o| {
             let m = self.objects[o as usize].motion;
             match motion {
@@ -859,7 +867,7 @@ impl Transport {
     /// [`Self::point_to_element`] with the shadow-ray verdict given by `visible(x, y, ends)`
     /// (which counts the rays it casts), called for each emitter sample point in order.
     #[allow(clippy::too_many_arguments)]
-    fn point_to_element_with(
+    pub(crate) fn point_to_element_with(
         &self,
         x: DVec3,
         n: DVec3,

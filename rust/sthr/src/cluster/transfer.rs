@@ -1,7 +1,13 @@
 //! Transfers of links with a cluster at one end or both (seed §3.5): member factors,
 //! frames, and the cluster transfer itself.
 
-use super::*;
+use crate::basis::{phi, Interval, Mat, MAX_ORDER};
+use crate::geometry::{point_to_polygon, PlacedFace};
+use crate::hierarchy::{ElemId, Hierarchy};
+use crate::transport::{splitmix64, LinkRays, Transport};
+use crate::visibility::Shaft;
+use glam::DVec3;
+use std::sync::atomic::Ordering;
 
 /// A computed link with a cluster at one end or both (see [`crate::cluster`]).
 #[derive(Debug, Clone)]
@@ -829,6 +835,7 @@ mod tests {
     use crate::scene::{Scene, IDENTITY};
     use crate::scenes::quad_mesh;
     use crate::settings::Settings;
+    use crate::transport::Clock;
 
     /// A wall face R, a face A beside it on the same wall that is lit, and a floor face C
     /// that reflects but has no light yet, as when a link is made before the indirect light
