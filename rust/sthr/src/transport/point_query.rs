@@ -1,0 +1,182 @@
+//! Point queries for the final gather: what a point receives from an element or from an
+//! emitter's whole subtree at time t.
+
+use super::*;
+
+impl Transport {
+    /// Final gather (seed §4: output at points): the form factor from point x (normal n) of
+    /// receiving patch `recv_patch` to element `l` at time t, F(x → P_l) · V(x), with every
+    /// object as a possible occluder (`vis`, a snapshot of the scene at t).
+    #[must_use]
+    pub fn point_from_element(
+        &self,
+        h: &Hierarchy,
+        recv_patch: u32,
+        x: DVec3,
+        n: DVec3,
+        l: ElemId,
+        t: f64,
+        vis: &dyn VisibilityAt,
+    ) -> f64 {
+        let el = h.get(l);
+        let fl = self.place(el.patch, t);
+        self.point_to_element(x, n, recv_patch, &fl, &el.region, el.patch, vis)
+    }
+
+    /// Final gather through an emitter's subtree: the radiance element `l` and its
+    /// descendants send to point x (normal n) of patch `recv_patch` at time t,
+    ///
+    /// G(x, l) = B_l(t) F(x → P_l) V(x, P_l)        when ρ_max F(x → P_l) ΔB_l(t) ≤ tol,
+    /// G(x, l) = Σ_c G(x, c)                          over l's space children otherwise,
+    ///
+    /// where ΔB_l(t) = maxᶜ |B_c(t) − B_l(t)| is how far l's children stray from its mean (a
+    /// time split descends into the half holding t). The link that reads l was accepted by the
+    /// oracle for l's mean over its whole receiver; at one point, a refined emitter's detail
+    /// matters where it subtends much (a floor element under a lamp seen from the box standing
+    /// on it), and this reads that detail wherever the point-to-element factor makes it
+    /// exceed `tol`. `tol = ∞` gives `B_l F V` (the element's mean).
+    #[allow(clippy::too_many_arguments)]
+    #[must_use]
+    pub fn point_from_subtree(
+        &self,
+        h: &Hierarchy,
+        recv_patch: u32,
+        x: DVec3,
+        n: DVec3,
+        l: ElemId,
+        t: f64,
+        vis: &dyn VisibilityAt,
+        tol: f64,
+        rho_max: f64,
+    ) -> [f64; 3] {
+        let el = h.get(l);
+        match el.children {
+            Children::Time(ids) => {
+                let c = ids[el.interval.child_of(t, self.clock.duration)];
+                return self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+            }
+            Children::Space(ids) if tol.is_finite() => {
+                let fl = self.place(el.patch, t);
+                let f0 = self.unoccluded_factor(x, n, recv_patch, &fl, &el.region, el.patch);
+                if f0 <= 0.0 {
+                    return [0.0; 3];
+                }
+                let b = self.eval(h, l, t);
+                let spread = ids
+                    .iter()
+                    .map(|&c| {
+                        let bc = self.eval(h, c, t);
+                        (0..3).map(|ch| (bc[ch] - b[ch]).abs()).fold(0.0, f64::max)
+                    })
+                    .fold(0.0, f64::max);
+                if rho_max * f0 * spread > tol {
+                    let mut out = [0.0; 3];
+                    for c in ids {
+                        let g =
+                            self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+                        for ch in 0..3 {
+                            out[ch] += g[ch];
+                        }
+                    }
+                    return out;
+                }
+                // Read as its mean: B_l F V with the factor just computed.
+                let mut cast = 0u64;
+                let v = self.visible_fraction(
+                    x,
+                    n,
+                    recv_patch,
+                    &fl,
+                    &el.region,
+                    el.patch,
+                    &mut |a, y, ends| {
+                        cast += 1;
+                        vis.visible(a, y, ends)
+                    },
+                );
+                self.rays.fetch_add(cast, Ordering::Relaxed);
+                let f = f0 * v;
+                return b.map(|c| c * f);
+            }
+            _ => {}
+        }
+        let f = self.point_from_element(h, recv_patch, x, n, l, t, vis);
+        self.eval(h, l, t).map(|v| v * f)
+    }
+
+    /// For an end `e` on an object that only translates during the span (its swept box makes it
+    /// a candidate of every link it ends), test the object's own other faces in its own space,
+    /// where e stands still and the other end stays within its world box `other` less the
+    /// object's translations over the span: the shaft between the two there, cut by e's plane,
+    /// contains every shadow segment at every time of the span. The object is dropped from the
+    /// candidates when none of its other faces can meet it (DESIGN.md §5).
+    pub(super) fn drop_own_translating_object(
+        &self,
+        occ: &mut Occluders,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+        ends: [(u32, u32); 2],
+    ) {
+        let el = h.get(e);
+        let p = &self.patches[el.patch as usize];
+        let motion = &self.motions[p.motion as usize];
+        if motion.is_static()
+            || span.0 == span.1
+            || !motion.is_translation()
+            || !occ.objects.contains(&p.object)
+        {
+            return;
+        }
+        let (t_lo, t_hi) = motion.bounds_over(DVec3::ZERO, DVec3::ZERO, span.0, span.1);
+        let local = p.place(&glam::DAffine3::IDENTITY);
+        let (poly, n) = local.polygon(&el.region);
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for v in &poly[..n] {
+            lo = lo.min(*v);
+            hi = hi.max(*v);
+        }
+        let other_local = (other.0 - t_hi, other.1 - t_lo);
+        let mut shaft = Shaft::new((lo, hi), other_local);
+        let flatness = poly[..n]
+            .iter()
+            .map(|q| local.normal.dot(*q - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(
+            local.normal,
+            poly[0],
+            flatness,
+            other_local,
+            self.visibility.trim,
+        );
+        if !self.visibility.object_meets(p.object, &shaft, ends) {
+            occ.objects.retain(|&o| o != p.object);
+        }
+    }
+
+    /// [`Shaft::cut_by_end_plane`] for element `e` as one end of a link whose other end stays in
+    /// `other` over `span`, when e does not move during the span.
+    pub(super) fn cut_by_end_plane(
+        &self,
+        shaft: &mut Shaft,
+        h: &Hierarchy,
+        e: ElemId,
+        other: (DVec3, DVec3),
+        span: (f64, f64),
+    ) {
+        let el = h.get(e);
+        let motion = &self.motions[self.patches[el.patch as usize].motion as usize];
+        if !(motion.is_static() || span.0 == span.1) {
+            return;
+        }
+        let f = self.place(el.patch, span.0);
+        let (poly, n) = f.polygon(&el.region);
+        let flatness = poly[..n]
+            .iter()
+            .map(|p| f.normal.dot(*p - poly[0]).abs())
+            .fold(0.0, f64::max);
+        shaft.cut_by_end_plane(f.normal, poly[0], flatness, other, self.visibility.trim);
+    }
+}
