@@ -195,7 +195,20 @@ fn build(arg: &SceneArg) -> Result<(Scene, String)> {
     }
 }
 
-fn main() -> Result<()> {
+/// Runs the command; a failure prints its message and causes on one line ("error: …: …") and
+/// exits with status 1. (Returned from `main`, anyhow also printed a stack backtrace whenever
+/// `RUST_BACKTRACE` was set, under an error that already names the object and face.)
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(arg) => {

@@ -7,7 +7,17 @@
 //!
 //! SHAPE: linear, smooth (smoothstep), step (on at mid-clip), off (off at mid-clip), const;
 //! ORDER: 1, 2, 3; EPS: threshold (0.05 is Default); KIND: point, spot, sun, emitter (an
-//! emissive quad with an `emission_scale` ramp). ALL=1 prints every object.
+//! emissive quad with an `emission_scale` ramp). Environment variables:
+//!
+//! - `FAST=1`: one static solve, of the first frame, scaled to the others (exact: see below);
+//! - `REFEPS=x`: also compare both with a static solve at threshold x ("excess");
+//! - `PERFRAME=1`: every frame of every object against the (REFEPS) static solve;
+//! - `ALL=1`: every object at the five frames; `STATS=1`: the solve's statistics;
+//! - `NOCL=1`: without clustering; `BLACK=a,b`: only objects a, b reflect (default the floor).
+//!
+//! The figures of docs/algorithm.md ("Light that changes over the shot"):
+//! `FAST=1 REFEPS=0.01 RAYON_NUM_THREADS=1 cargo run --release -p sthr --example time_ramps --
+//! SHAPE 2 0.05 KIND`.
 use sthr::scene::{Light, LightKind};
 use sthr::settings::Method;
 use sthr::{solve, Progress, Settings};
@@ -77,72 +87,134 @@ fn main() {
                 .collect(),
         });
     }
+    if let Ok(keep) = std::env::var("BLACK") {
+        // Only the objects listed (comma-separated; default the floor) reflect.
+        let keep: Vec<&str> = if keep.is_empty() || keep == "1" {
+            vec!["floor"]
+        } else {
+            keep.split(',').collect()
+        };
+        for o in &mut scene.objects {
+            if !keep.contains(&o.name.as_str()) {
+                o.reflectance.iter_mut().for_each(|r| *r = [0.0; 3]);
+            }
+        }
+    }
     let st = Settings {
         threshold: eps,
         order,
+        clustering: std::env::var("NOCL").is_err(),
         ..Settings::default()
     };
     let t = std::time::Instant::now();
     let a = solve(&scene, &st, &Progress::new()).expect("solve");
     let ta = t.elapsed().as_secs_f64();
-    let t = std::time::Instant::now();
+    if std::env::var("STATS").is_ok() {
+        eprintln!("{:?}", a.stats);
+    }
+    // A static solve of frame f alone (its light at that frame's strength).
+    let static_solve = |f: usize, threshold: f64| -> Vec<[f64; 3]> {
+        let mut sf = scene.clone();
+        sf.frames.count = 1;
+        for l in &mut sf.lights {
+            l.intensity = vec![l.intensity[f]];
+        }
+        for o in &mut sf.objects {
+            if o.emission_scale.len() > 1 {
+                o.emission_scale = vec![o.emission_scale[f]];
+            }
+        }
+        let s = Settings {
+            method: Method::FrameByFrame,
+            threshold,
+            ..st.clone()
+        };
+        solve(&sf, &s, &Progress::new())
+            .expect("solve")
+            .object_means(0)
+    };
+    // FAST=1: one static solve, of the first frame, scaled by each frame's strength (the solve
+    // is linear in the light's strength and ε is relative to the scale, so a static solve at
+    // k times the strength is k times the first frame's: checked against full solves).
+    let fast = std::env::var("FAST").is_ok();
+    let scaled = |r0: &Vec<[f64; 3]>, f: usize| -> Vec<[f64; 3]> {
+        let k = intensity[f] / intensity[0];
+        r0.iter().map(|v| v.map(|x| x * k)).collect()
+    };
     let picks = [0usize, 6, 12, 18, 23];
-    let refs: Vec<Vec<[f64; 3]>> = picks
-        .iter()
-        .map(|&f| {
-            let mut sf = scene.clone();
-            sf.frames.count = 1;
-            for l in &mut sf.lights {
-                l.intensity = vec![l.intensity[f]];
-            }
-            for o in &mut sf.objects {
-                if o.emission_scale.len() > 1 {
-                    o.emission_scale = vec![o.emission_scale[f]];
-                }
-            }
-            let b = solve(
-                &sf,
-                &Settings {
-                    method: Method::FrameByFrame,
-                    ..st.clone()
-                },
-                &Progress::new(),
-            )
-            .expect("solve");
-            b.object_means(0)
-        })
-        .collect();
-    let tb = t.elapsed().as_secs_f64() * frames as f64 / picks.len() as f64;
+    let t = std::time::Instant::now();
+    let refs: Vec<Vec<[f64; 3]>> = if fast {
+        let r0 = static_solve(0, eps);
+        picks.iter().map(|&f| scaled(&r0, f)).collect()
+    } else {
+        picks.iter().map(|&f| static_solve(f, eps)).collect()
+    };
+    let solves = if fast { 1.0 } else { picks.len() as f64 };
+    let tb = t.elapsed().as_secs_f64() * frames as f64 / solves;
+    // REFEPS=x: also a static solve at threshold x (scaled as FAST), the better answer both
+    // are compared with: "excess" is how much further from it space-time is than frame by
+    // frame, object by object and frame by frame.
+    let truth: Option<Vec<[f64; 3]>> = std::env::var("REFEPS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .map(|x| static_solve(0, x));
     let names: Vec<&str> = scene.objects.iter().map(|o| o.name.as_str()).collect();
+    let lit = |i: usize| scene.objects[i].emission.iter().all(|e| *e == [0.0; 3]);
+    if std::env::var("PERFRAME").is_ok() {
+        let r0 = if fast {
+            refs[0].clone()
+        } else {
+            static_solve(0, eps)
+        };
+        let r0 = truth.clone().unwrap_or(r0);
+        println!(
+            "space-time ÷ {} static solve, every frame:",
+            if truth.is_some() { "the REFEPS" } else { "the" }
+        );
+        for (i, n) in names.iter().enumerate() {
+            let mut s = format!("{n:>12}:");
+            for f in 0..frames {
+                let want = scaled(&r0, f)[i][0];
+                s += &format!(" {:.2}", a.object_means(f)[i][0] / want.max(1e-12));
+            }
+            println!("{s}");
+        }
+    }
     let floor = names.iter().position(|n| *n == "floor").expect("floor");
     let ceiling = names.iter().position(|n| *n == "ceiling").expect("ceiling");
-    let mut worst: f64 = 0.0;
+    let (mut worst, mut excess) = (0.0f64, f64::NEG_INFINITY);
     let mut line = String::new();
     for (j, &f) in picks.iter().enumerate() {
         let (ma, mb) = (a.object_means(f), &refs[j]);
-        for (i, _) in names.iter().enumerate() {
-            if scene.objects[i].emission.iter().any(|e| *e != [0.0; 3]) {
-                continue;
-            }
-            let r = ma[i][0] / mb[i][0].max(1e-12);
-            if mb[i][0] > 1e-9 {
-                worst = worst.max((r - 1.0).abs());
+        for i in (0..names.len()).filter(|&i| lit(i) && mb[i][0] > 1e-9) {
+            worst = worst.max((ma[i][0] / mb[i][0] - 1.0).abs());
+            if let Some(tr) = &truth {
+                let want = scaled(tr, f)[i][0];
+                let e_st = (ma[i][0] / want - 1.0).abs();
+                let e_fbf = (mb[i][0] / want - 1.0).abs();
+                excess = excess.max(e_st - e_fbf);
             }
         }
         if std::env::var("ALL").is_ok() {
+            line += &format!("\n f{f}:");
             for (i, n) in names.iter().enumerate() {
                 line += &format!(" {n}={:.3}", ma[i][0] / mb[i][0].max(1e-12));
             }
-            line += "\n";
+        } else {
+            line += &format!(
+                " f{f}: floor {:.3} ceil {:.3}",
+                ma[floor][0] / mb[floor][0],
+                ma[ceiling][0] / mb[ceiling][0]
+            );
         }
-        line += &format!(
-            " f{f}: floor {:.3} ceil {:.3}",
-            ma[floor][0] / mb[floor][0],
-            ma[ceiling][0] / mb[ceiling][0]
-        );
     }
+    let excess = if truth.is_some() {
+        format!(", excess over frame by frame {:+.1} %", 100.0 * excess)
+    } else {
+        String::new()
+    };
     println!(
-        "{shape} L={order} eps={eps} {light_kind}: worst {:+.1} %, st {ta:.2} s ({} links, {} time splits), frame by frame {tb:.2} s (24 frames, from 5) |{line}",
+        "{shape} L={order} eps={eps} {light_kind}: worst {:+.1} %{excess}, st {ta:.2} s ({} links, {} time splits), frame by frame {tb:.2} s (24 frames, from {solves}) |{line}",
         100.0 * worst,
         a.stats.links,
         a.stats.time_splits

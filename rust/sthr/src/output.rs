@@ -32,6 +32,9 @@ pub struct Part {
     /// The final gather's descent tolerance, `Settings::gather_tolerance` × ε·scale (radiance
     /// units; see [`Transport::point_from_subtree`]).
     pub gather_eps: f64,
+    /// The elements' radiance over time as the solve last read it for time detail
+    /// ([`crate::time_detail::Profiles`]).
+    pub profiles: crate::time_detail::Profiles,
 }
 
 /// Where a link's light comes from.
@@ -116,6 +119,7 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
                 Source::Element(e) => {
                     detail = crate::time_detail::deposit_at(
                         h,
+                        &part.profiles,
                         id,
                         e,
                         g.g,

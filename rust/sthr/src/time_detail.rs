@@ -23,10 +23,6 @@
 use crate::basis::{Coeffs, Interval, MAX_ORDER};
 use crate::hierarchy::{Children, ElemId, Hierarchy, Rgb, ZERO};
 
-/// Space levels the emitter's subtree is read down to in search of time detail (each level
-/// averages four children); below, an element's own coefficients are restricted.
-pub const SPACE_DEPTH: u32 = 2;
-
 /// The restriction of coefficients `c` over `from` to `to` ⊆ `from`: the two-scale push along
 /// the path between them (exact: the same polynomial on the smaller interval).
 #[must_use]
@@ -39,59 +35,201 @@ pub fn restrict(h: &Hierarchy, c: &Coeffs, from: Interval, to: Interval) -> Coef
     out
 }
 
-/// E_l(T): the radiance of element `l`'s subtree over `iv` ⊆ T_l, projected on the basis over
-/// `iv` (module docs). Time children are followed towards `iv`; space children, down to
-/// [`SPACE_DEPTH`] levels, are averaged by area; an element whose interval is `iv` gives its
-/// own coefficients (the exact projection of everything below it), and one that is longer and
-/// not split in time its coefficients restricted to `iv`.
-#[must_use]
-pub fn emitter_over(h: &Hierarchy, l: ElemId, iv: Interval) -> Rgb {
-    over(h, l, iv, SPACE_DEPTH)
+/// Dyadic levels of time a profile resolves below its element's interval: 2⁵ = 32 pieces
+/// (finer detail further down is pulled to that resolution; the element's descendants keep
+/// their own profiles).
+pub const PROFILE_DEPTH: u8 = 5;
+
+/// Each element's radiance over its interval as its subtree holds it, to any depth in space:
+/// 2^d polynomial pieces on the dyadic partition of T_e, the area mean over its space
+/// descendants and the concatenation over its time children (theory §3: the two-scale pull of
+/// the pieces gives the element's own coefficients back). Built bottom-up after a push-pull
+/// ([`Profiles::build`]); an element without one (no time split below it, or created since)
+/// is its own coefficients.
+///
+/// (Read to a fixed depth of two space levels instead, an emitter split in space before it is
+/// split in time looked constant in time, and what it lights followed a ramp only at the
+/// resolution of its first time splits: `examples/time_ramps.rs`, docs/algorithm.md.)
+#[derive(Debug, Clone, Default)]
+pub struct Profiles {
+    /// Per element id: (depth d, first piece in `pieces`), or `None`.
+    index: Vec<Option<(u8, u32)>>,
+    pieces: Vec<Rgb>,
 }
 
-fn over(h: &Hierarchy, l: ElemId, iv: Interval, depth: u32) -> Rgb {
-    let el = h.get(l);
-    if el.interval == iv {
-        return el.b;
+impl Profiles {
+    /// No profiles: every element reads as its own coefficients.
+    #[must_use]
+    pub fn none() -> Self {
+        Self::default()
     }
-    match el.children {
-        Children::Time(ids) => {
-            let c = if iv.within(h.get(ids[0]).interval) {
-                ids[0]
-            } else {
-                ids[1]
-            };
-            over(h, c, iv, depth)
-        }
-        Children::Space(ids) if depth > 0 => {
-            let mut out = ZERO;
-            let mut area = 0.0;
-            for c in ids {
-                let a = h.get(c).area;
-                let v = over(h, c, iv, depth - 1);
-                for ch in 0..3 {
-                    for i in 0..h.order {
-                        out[ch][i] += a * v[ch][i];
+
+    /// The profiles of every element of `h` whose subtree is split in time (elements are
+    /// stored after their parents, so one pass from the end sees children first).
+    #[must_use]
+    pub fn build(h: &Hierarchy) -> Self {
+        let n = h.elements.len();
+        let mut index: Vec<Option<(u8, u32)>> = vec![None; n];
+        let mut pieces: Vec<Rgb> = Vec::new();
+        for id in (0..n).rev() {
+            let el = &h.elements[id];
+            let made: Option<Vec<Rgb>> = match el.children {
+                Children::None => None,
+                Children::Time(ids) => {
+                    let a = pieces_of(h, &index, &pieces, ids[0]);
+                    let b = pieces_of(h, &index, &pieces, ids[1]);
+                    let d = a.len().max(b.len());
+                    let mut out = refine_to(h, a, d);
+                    out.extend(refine_to(h, b, d));
+                    Some(out)
+                }
+                Children::Space(ids) => {
+                    if ids.iter().all(|&c| index[c as usize].is_none()) {
+                        None
+                    } else {
+                        let kids: Vec<(f64, Vec<Rgb>)> = ids
+                            .iter()
+                            .map(|&c| (h.get(c).area, pieces_of(h, &index, &pieces, c)))
+                            .collect();
+                        let d = kids.iter().map(|(_, p)| p.len()).max().unwrap_or(1);
+                        let area: f64 = kids.iter().map(|(a, _)| a).sum();
+                        let inv = if area > 0.0 { 1.0 / area } else { 0.0 };
+                        let mut out = vec![ZERO; d];
+                        for (a, p) in kids {
+                            for (o, v) in out.iter_mut().zip(refine_to(h, p, d)) {
+                                for ch in 0..3 {
+                                    for i in 0..h.order {
+                                        o[ch][i] += a * inv * v[ch][i];
+                                    }
+                                }
+                            }
+                        }
+                        Some(out)
                     }
                 }
-                area += a;
-            }
-            let inv = if area > 0.0 { 1.0 / area } else { 0.0 };
-            for row in &mut out {
-                for v in row.iter_mut().take(h.order) {
-                    *v *= inv;
+            };
+            if let Some(mut p) = made {
+                while p.len() > 1 << PROFILE_DEPTH {
+                    p = coarsen(h, &p);
                 }
+                let depth = p.len().trailing_zeros() as u8;
+                index[id] = Some((depth, pieces.len() as u32));
+                pieces.extend(p);
             }
-            out
         }
-        _ => {
+        Self { index, pieces }
+    }
+
+    fn get(&self, e: ElemId) -> Option<(u8, &[Rgb])> {
+        let (d, start) = (*self.index.get(e as usize)?)?;
+        let start = start as usize;
+        Some((d, &self.pieces[start..start + (1usize << d)]))
+    }
+
+    /// B_e(t), per channel: the piece of e's profile that holds t (t in T_e).
+    #[must_use]
+    pub fn value_at(&self, h: &Hierarchy, e: ElemId, t: f64, duration: f64) -> [f64; 3] {
+        let el = h.get(e);
+        let (a, b) = el.interval.bounds(duration);
+        let s = if b > a {
+            ((t - a) / (b - a)).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let (c, s) = match self.get(e) {
+            Some((_, p)) => {
+                let n = p.len() as f64;
+                let k = ((s * n).floor() as usize).min(p.len() - 1);
+                (&p[k], s * n - k as f64)
+            }
+            None => (&el.b, s),
+        };
+        let mut out = [0.0; 3];
+        for ch in 0..3 {
+            out[ch] = crate::basis::eval(&c[ch], h.order, s);
+        }
+        out
+    }
+
+    /// E_e(T): e's radiance over `iv` ⊆ T_e projected on the basis over `iv`: its profile's
+    /// pieces inside `iv` pulled together, or the piece holding `iv` restricted to it.
+    #[must_use]
+    pub fn over(&self, h: &Hierarchy, e: ElemId, iv: Interval) -> Rgb {
+        let el = h.get(e);
+        let (own, depth, pieces): (Interval, u8, &[Rgb]) = match self.get(e) {
+            Some((d, p)) => (el.interval, d, p),
+            None => (el.interval, 0, std::slice::from_ref(&el.b)),
+        };
+        let j = iv.level - own.level;
+        let rel = iv.index - (own.index << j);
+        if j <= depth {
+            let span = 1usize << (depth - j);
+            let mut run: Vec<Rgb> = pieces[rel as usize * span..(rel as usize + 1) * span].to_vec();
+            while run.len() > 1 {
+                run = coarsen(h, &run);
+            }
+            run[0]
+        } else {
+            let k = (rel >> (j - depth)) as usize;
+            let piece_iv = Interval {
+                level: own.level + depth,
+                index: (own.index << depth) + k as u32,
+            };
             let mut out = ZERO;
             for ch in 0..3 {
-                out[ch] = restrict(h, &el.b[ch], el.interval, iv);
+                out[ch] = restrict(h, &pieces[k][ch], piece_iv, iv);
             }
             out
         }
     }
+}
+
+/// The pieces of element `c` (its profile, or its own coefficients as one piece).
+fn pieces_of(h: &Hierarchy, index: &[Option<(u8, u32)>], pieces: &[Rgb], c: ElemId) -> Vec<Rgb> {
+    match index[c as usize] {
+        Some((d, start)) => pieces[start as usize..start as usize + (1usize << d)].to_vec(),
+        None => vec![h.get(c).b],
+    }
+}
+
+/// Pieces refined to `n` (a power of two ≥ their count) by the two-scale push: the same
+/// polynomial on each half.
+fn refine_to(h: &Hierarchy, mut p: Vec<Rgb>, n: usize) -> Vec<Rgb> {
+    while p.len() < n {
+        let mut out = Vec::with_capacity(2 * p.len());
+        for c in &p {
+            let mut a = ZERO;
+            let mut b = ZERO;
+            for ch in 0..3 {
+                a[ch] = h.two_scale.push(0, &c[ch]);
+                b[ch] = h.two_scale.push(1, &c[ch]);
+            }
+            out.push(a);
+            out.push(b);
+        }
+        p = out;
+    }
+    p
+}
+
+/// Neighbouring pieces pulled in pairs (half as many, twice as long).
+fn coarsen(h: &Hierarchy, p: &[Rgb]) -> Vec<Rgb> {
+    p.chunks(2)
+        .map(|w| {
+            let mut out = ZERO;
+            for ch in 0..3 {
+                out[ch] = h.two_scale.pull(&w[0][ch], &w[1][ch]);
+            }
+            out
+        })
+        .collect()
+}
+
+/// E_l(T): the radiance of element `l`'s subtree over `iv` ⊆ T_l, projected on the basis over
+/// `iv`, from its profile ([`Profiles::over`]).
+#[must_use]
+pub fn emitter_over(h: &Hierarchy, p: &Profiles, l: ElemId, iv: Interval) -> Rgb {
+    p.over(h, l, iv)
 }
 
 /// The time leaves of receiver `k`: the nodes of its subtree that partition it in space and
@@ -153,9 +291,9 @@ fn splits_in_time(h: &Hierarchy, n: ElemId) -> bool {
 
 /// The deposit coefficients ḡ·(E_l(T) − R_T(B_l)) of a link from `l` with mean factor `g`
 /// over a leaf interval `iv` within the emitter's (module docs).
-fn deposit_over(h: &Hierarchy, l: ElemId, g: f64, iv: Interval) -> Rgb {
+fn deposit_over(h: &Hierarchy, p: &Profiles, l: ElemId, g: f64, iv: Interval) -> Rgb {
     let el = h.get(l);
-    let e = emitter_over(h, l, iv);
+    let e = emitter_over(h, p, l, iv);
     let mut d = ZERO;
     for ch in 0..3 {
         let r = restrict(h, &el.b[ch], el.interval, iv);
@@ -170,14 +308,14 @@ fn deposit_over(h: &Hierarchy, l: ElemId, g: f64, iv: Interval) -> Rgb {
 /// each time leaf n of k (module docs), in [`time_leaves`] order. Empty unless the emitter's
 /// interval contains the receiver's.
 #[must_use]
-pub fn deposits(h: &Hierarchy, k: ElemId, l: ElemId, g: f64) -> Vec<(ElemId, Rgb)> {
+pub fn deposits(h: &Hierarchy, p: &Profiles, k: ElemId, l: ElemId, g: f64) -> Vec<(ElemId, Rgb)> {
     let (tk, tl) = (h.get(k).interval, h.get(l).interval);
     if !tk.within(tl) || g == 0.0 {
         return Vec::new();
     }
     time_leaves(h, k)
         .into_iter()
-        .map(|n| (n, deposit_over(h, l, g, h.get(n).interval)))
+        .map(|n| (n, deposit_over(h, p, l, g, h.get(n).interval)))
         .collect()
 }
 
@@ -185,8 +323,10 @@ pub fn deposits(h: &Hierarchy, k: ElemId, l: ElemId, g: f64) -> Vec<(ElemId, Rgb
 /// the receiver's), evaluated at t (per channel, before ρ): for the final
 /// gather at a point, whose hierarchy leaf's interval is `leaf`.
 #[must_use]
+#[allow(clippy::too_many_arguments)]
 pub fn deposit_at(
     h: &Hierarchy,
+    p: &Profiles,
     k: ElemId,
     l: ElemId,
     g: f64,
@@ -197,7 +337,7 @@ pub fn deposit_at(
     if g == 0.0 || !h.get(k).interval.within(h.get(l).interval) {
         return [0.0; 3];
     }
-    let d = deposit_over(h, l, g, leaf);
+    let d = deposit_over(h, p, l, g, leaf);
     let (a, b) = leaf.bounds(duration);
     let s = if b > a { (t - a) / (b - a) } else { 0.5 };
     let mut out = [0.0; 3];
@@ -213,8 +353,10 @@ pub fn deposit_at(
 /// area-weighted mean of its deposits on the time leaves of k that hold t (for the oracle's
 /// prediction of what the link delivers; `leaves` from [`time_leaves`]).
 #[must_use]
+#[allow(clippy::too_many_arguments)]
 pub fn deposit_mean_at(
     h: &Hierarchy,
+    p: &Profiles,
     k: ElemId,
     l: ElemId,
     g: f64,
@@ -234,7 +376,7 @@ pub fn deposit_mean_at(
         if t < a || t > b {
             continue;
         }
-        let v = deposit_at(h, k, l, g, t, duration, el.interval);
+        let v = deposit_at(h, p, k, l, g, t, duration, el.interval);
         for ch in 0..3 {
             out[ch] += el.area * v[ch];
         }
@@ -251,6 +393,79 @@ pub fn deposit_mean_at(
 mod tests {
     use super::*;
     use crate::geometry::Region;
+
+    /// A face split three times in space with one time split at the bottom (a ramp that
+    /// only one small corner element follows): the root's profile holds that time detail, as
+    /// the area mean of its leaves, while its own coefficients are one polynomial over the
+    /// whole interval. Pulled back together, the profile gives the root's own coefficients
+    /// (the push-pull's mean) to rounding.
+    #[test]
+    fn profiles_hold_time_detail_below_space_splits() {
+        for order in 1..=3 {
+            let mut h = Hierarchy::new(order);
+            let root = h.add_root(0, Region::whole(4), 1.0, ZERO);
+            let mut corner = root;
+            for _ in 0..3 {
+                let kids = h.split_space(corner, |_| 0.0);
+                let a = h.get(corner).area / 4.0;
+                for c in kids {
+                    h.elements[c as usize].area = a;
+                }
+                corner = kids[0];
+            }
+            let [c0, c1] = h.split_time(corner, |_| ZERO);
+            h.elements[c0 as usize].b = [[64.0, 0.0, 0.0]; 3];
+            h.elements[c1 as usize].b = [[0.0, 0.0, 0.0]; 3];
+            // Pull every node's mean, as the push-pull does: time by the two-scale pull,
+            // space by the area mean.
+            for id in (0..h.elements.len()).rev() {
+                let el = h.elements[id].clone();
+                let b = match el.children {
+                    Children::Time(ids) => {
+                        let mut b = ZERO;
+                        for ch in 0..3 {
+                            b[ch] = h.two_scale.pull(&h.get(ids[0]).b[ch], &h.get(ids[1]).b[ch]);
+                        }
+                        b
+                    }
+                    Children::Space(ids) => {
+                        let mut b = ZERO;
+                        for c in ids {
+                            let w = h.get(c).area / el.area;
+                            for ch in 0..3 {
+                                for i in 0..order {
+                                    b[ch][i] += w * h.get(c).b[ch][i];
+                                }
+                            }
+                        }
+                        b
+                    }
+                    Children::None => el.b,
+                };
+                h.elements[id].b = b;
+            }
+            let p = Profiles::build(&h);
+            // The corner is 1/64 of the root: 64 over the first half is 1 on the root's mean
+            // over that half, 0 over the second.
+            let halves = Interval::ROOT.children();
+            assert!(
+                (p.over(&h, root, halves[0])[0][0] - 1.0).abs() < 1e-12,
+                "L={order}"
+            );
+            assert!(p.over(&h, root, halves[1])[0][0].abs() < 1e-12, "L={order}");
+            assert!((p.value_at(&h, root, 0.25, 1.0)[0] - 1.0).abs() < 1e-12);
+            assert!(p.value_at(&h, root, 0.75, 1.0)[0].abs() < 1e-12);
+            let whole = p.over(&h, root, Interval::ROOT);
+            for i in 0..order {
+                assert!(
+                    (whole[0][i] - h.get(root).b[0][i]).abs() < 1e-12,
+                    "L={order} i={i}"
+                );
+            }
+            // Without the time split nothing needs a profile.
+            assert!(Profiles::build(&Hierarchy::new(order)).get(0).is_none());
+        }
+    }
 
     /// An emitter split twice in time with a ramp in its leaves: over each leaf interval,
     /// `emitter_over` gives the leaf's own coefficients, over the root the pull; the deposits
@@ -275,9 +490,10 @@ mod tests {
                 );
             }
             h.elements[l as usize].b = pulled;
-            assert_eq!(emitter_over(&h, l, h.get(l0).interval), h.get(l0).b);
+            let p = Profiles::build(&h);
+            assert_eq!(emitter_over(&h, &p, l, h.get(l0).interval), h.get(l0).b);
             let g = 0.25;
-            let d = deposits(&h, k, l, g);
+            let d = deposits(&h, &p, k, l, g);
             assert_eq!(d.len(), 2);
             assert_eq!((d[0].0, d[1].0), (k0, k1));
             for (leaf, (n, dn)) in [l0, l1].iter().zip(&d) {

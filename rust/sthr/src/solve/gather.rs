@@ -115,7 +115,13 @@ impl Solver<'_> {
                         && time_detail
                         && crate::time_detail::has_detail(&this.h, l.receiver, e) =>
                 {
-                    crate::time_detail::deposits(&this.h, l.receiver, e, l.coef[0][0])
+                    crate::time_detail::deposits(
+                        &this.h,
+                        &this.profiles,
+                        l.receiver,
+                        e,
+                        l.coef[0][0],
+                    )
                 }
                 _ => Vec::new(),
             })

@@ -101,6 +101,13 @@ impl Link {
     }
 }
 
+/// Errors in time that share a sign over a whole surface (a receiver's temporal budget, an
+/// emitter's own emission track) are held to threshold / TIME_COHERENCE of the local radiance
+/// at each time: a bias of the surface's mean, not a spread that averages out. Measured on
+/// `examples/time_ramps.rs` (sun, smoothstep, M2, Default): held to ε·s(τ) instead, the
+/// ceiling's first frame came out at 0.33 of a static solve of it; with 5, within 1 %.
+pub const TIME_COHERENCE: f64 = 5.0;
+
 /// Approximate bytes of one element and one link (for statistics and the memory budget).
 const ELEMENT_BYTES: usize = std::mem::size_of::<Element>();
 fn link_bytes(l: &Link) -> usize {
@@ -130,6 +137,9 @@ struct Solver<'a> {
     rho: Vec<[f64; 3]>,
     link_mem: usize,
     clusters: Clusters,
+    /// Each element's radiance over time as its subtree holds it (built after each
+    /// push-pull while [`Self::time_detail`] is on; empty otherwise).
+    profiles: crate::time_detail::Profiles,
 }
 
 /// Linear interpolation of per-frame values at fractional frame `u` (clamped to the ends).
@@ -269,6 +279,65 @@ fn accumulate(total: &mut Stats, s: &Stats) {
     total.link_bytes = total.link_bytes.max(s.link_bytes);
 }
 
+impl<'a> Solver<'a> {
+    /// The solver of one clock, with its roots and nothing linked yet.
+    fn new(
+        scene: &Scene,
+        settings: &'a Settings,
+        clock: Clock,
+        order: usize,
+        progress: &'a Progress,
+        skipped: &[(usize, usize)],
+    ) -> Self {
+        let tr = Transport::new(
+            scene,
+            clock,
+            order,
+            settings.space_points,
+            if order == 1 && clock.fixed.is_some() {
+                1
+            } else {
+                settings.time_points_used()
+            },
+            settings.visibility_points,
+            skipped,
+        );
+        let mut tr = tr;
+        tr.skip_constant = settings.skip_constant_kernels;
+        tr.shaft_culling = settings.shaft_culling;
+        let mut h = Hierarchy::new(order);
+        let mut total_area = 0.0;
+        for (pi, p) in tr.patches.iter().enumerate() {
+            let region = crate::geometry::Region::whole(p.n as usize);
+            let area = tr.region_area(pi as u32, &region, Interval::ROOT);
+            total_area += area;
+            h.add_root(
+                pi as u32,
+                region,
+                area,
+                tr.emission(pi as u32, Interval::ROOT),
+            );
+        }
+        let rho = tr.patches.iter().map(|p| p.rho).collect();
+        Solver {
+            tr,
+            h,
+            links: Vec::new(),
+            settings,
+            progress,
+            stats: Stats::default(),
+            scale: 0.0,
+            eps: 0.0,
+            brightness: Vec::new(),
+            min_area: settings.min_area_fraction * total_area,
+            rho,
+            link_mem: 0,
+            clusters: Clusters::default(),
+            profiles: crate::time_detail::Profiles::none(),
+        }
+    }
+}
+
 /// One solve on one clock (the whole animation, or one frozen frame).
 fn solve_clock(
     scene: &Scene,
@@ -279,51 +348,7 @@ fn solve_clock(
     skipped: &[(usize, usize)],
     frame_of: (usize, usize),
 ) -> Result<(Part, Stats)> {
-    let tr = Transport::new(
-        scene,
-        clock,
-        order,
-        settings.space_points,
-        if order == 1 && clock.fixed.is_some() {
-            1
-        } else {
-            settings.time_points_used()
-        },
-        settings.visibility_points,
-        skipped,
-    );
-    let mut tr = tr;
-    tr.skip_constant = settings.skip_constant_kernels;
-    tr.shaft_culling = settings.shaft_culling;
-    let mut h = Hierarchy::new(order);
-    let mut total_area = 0.0;
-    for (pi, p) in tr.patches.iter().enumerate() {
-        let region = crate::geometry::Region::whole(p.n as usize);
-        let area = tr.region_area(pi as u32, &region, Interval::ROOT);
-        total_area += area;
-        h.add_root(
-            pi as u32,
-            region,
-            area,
-            tr.emission(pi as u32, Interval::ROOT),
-        );
-    }
-    let rho = tr.patches.iter().map(|p| p.rho).collect();
-    let mut s = Solver {
-        tr,
-        h,
-        links: Vec::new(),
-        settings,
-        progress,
-        stats: Stats::default(),
-        scale: 0.0,
-        eps: 0.0,
-        brightness: Vec::new(),
-        min_area: settings.min_area_fraction * total_area,
-        rho,
-        link_mem: 0,
-        clusters: Clusters::default(),
-    };
+    let mut s = Solver::new(scene, settings, clock, order, progress, skipped);
     s.run(frame_of)?;
     let stats = s.finish_stats();
     let gather_links = if settings.final_gather {
@@ -338,6 +363,7 @@ fn solve_clock(
             gather_links,
             final_gather: settings.final_gather,
             gather_eps: settings.gather_tolerance * s.eps,
+            profiles: s.profiles,
         },
         stats,
     ))
@@ -366,6 +392,7 @@ impl Solver<'_> {
         }
         self.eps = self.settings.threshold * self.scale;
         self.brightness = self.brightness_profile();
+        self.build_profiles();
         let rho_max = self
             .rho
             .iter()
@@ -395,6 +422,7 @@ impl Solver<'_> {
             self.stats.gather_seconds += t.elapsed().as_secs_f64();
             let t = Instant::now();
             let delta = self.push_pull();
+            self.build_profiles();
             self.stats.push_pull_seconds += t.elapsed().as_secs_f64();
             self.stats.iterations = iter + 1;
             since += delta;
@@ -423,6 +451,13 @@ impl Solver<'_> {
             }
         }
         Ok(())
+    }
+
+    /// Rebuild [`Self::profiles`] from the current radiance, while time detail is on.
+    fn build_profiles(&mut self) {
+        if self.time_detail() {
+            self.profiles = crate::time_detail::Profiles::build(&self.h);
+        }
     }
 
     /// Whether this solve starts from the root cluster (Settings::clustering and
@@ -472,5 +507,87 @@ impl Solver<'_> {
         s.element_bytes = (self.h.elements.len() * ELEMENT_BYTES) as u64;
         s.link_bytes = self.links.iter().map(link_bytes).sum::<usize>() as u64;
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The temporal budget holds when the solve ends, not only when it was last checked: a
+    /// Cornell box lit through its open front by a sun whose strength follows a smoothstep
+    /// (every wall lit by what the floor reflects), M2 and M3 at the default threshold. After
+    /// the last push-pull, no time leaf of a receiver that could still be halved misses its
+    /// budget |e_n(τ)| ≤ δ·max(R_n(τ), ε(τ)) (`refine_receiver_time`).
+    #[test]
+    fn the_temporal_budget_holds_at_the_end_of_a_solve() {
+        let frames = 12;
+        let mut scene = crate::scenes::cornell(frames);
+        scene.objects.retain(|o| o.name != "light");
+        for o in &mut scene.objects {
+            o.world_from_object.truncate(1);
+        }
+        scene.add_light(crate::scene::Light {
+            name: "sun".into(),
+            radius: 0.0,
+            kind: crate::scene::LightKind::Sun,
+            position: vec![[0.5, 0.5, 0.6]],
+            direction: vec![[0.2, 0.6, -0.8]],
+            color: vec![[1.0; 3]],
+            intensity: (0..frames)
+                .map(|f| {
+                    let u = f as f64 / (frames - 1) as f64;
+                    0.5 * (1.0 + 8.0 * u * u * (3.0 - 2.0 * u))
+                })
+                .collect(),
+        });
+        for order in [2, 3] {
+            let settings = Settings {
+                order,
+                min_area_fraction: 1e-3,
+                ..Settings::default()
+            };
+            let report = scene.validate().expect("valid scene");
+            let fr = scene.frames;
+            let clock = Clock {
+                duration: fr.duration(),
+                fps: fr.fps,
+                fixed: None,
+                max_level: 4,
+            };
+            let progress = Progress::new();
+            let mut s = Solver::new(
+                &scene,
+                &settings,
+                clock,
+                order,
+                &progress,
+                &report.skipped_faces,
+            );
+            s.run((0, 1)).expect("solve");
+            assert!(
+                s.time_detail(),
+                "the sun's strength changes: time detail is on"
+            );
+            let receivers = s.budget_receivers();
+            assert!(
+                !receivers.is_empty(),
+                "L={order}: no receiver with time detail"
+            );
+            let leaves: usize = receivers
+                .iter()
+                .map(|(k, _)| crate::time_detail::time_leaves(&s.h, *k).len())
+                .sum();
+            assert!(
+                leaves > receivers.len(),
+                "L={order}: no receiver split in time"
+            );
+            let over = s.over_budget(&receivers);
+            assert!(
+                over.is_empty(),
+                "L={order}: {} of {leaves} time leaves over their temporal budget",
+                over.len()
+            );
+        }
     }
 }

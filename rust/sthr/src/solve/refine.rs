@@ -154,60 +154,28 @@ impl Solver<'_> {
     /// e_n(τ) = ρ Σ_links ḡ_l (B_l(τ) − E_l(T_n)(τ))
     ///
     /// (B_l(τ) from the finest levels of the emitter's subtree). These errors share a sign
-    /// across the receiver's links (a ramping light brightens every emitter at once), so they
-    /// are summed per receiver rather than charged link by link, and a time leaf whose
-    /// ‖e_n‖∞ exceeds ε is halved, until none does or the time floor is reached. Returns
+    /// across the receiver's links and across its neighbours (a ramping light brightens every
+    /// emitter at once), so they add up to a bias of the whole surface at that time rather
+    /// than averaging out as the spatial errors of its links do. They are therefore summed per
+    /// receiver and held to a fraction of the receiver's own radiance: a time leaf is halved
+    /// while, at some control time,
+    ///
+    /// |e_n(τ)| > δ · max(R_n(τ), ε(τ)),   δ = threshold / [`TIME_COHERENCE`],
+    ///
+    /// R_n(τ) = ρ Σ_links ḡ_l B_l(τ) what those links bring, ε(τ) = ε·scale·s(τ) the threshold
+    /// at τ ([`Self::brightness_profile`]), until none is or the time floor is reached. Returns
     /// whether a leaf was split. Links are not changed; only where their light lands.
     pub(super) fn refine_receiver_time(&mut self) -> bool {
         if !self.time_detail() {
             return false;
         }
-        // Whether each element's subtree is split in time (children come after their
-        // parents, so one pass from the end fills it).
-        let mut timed = vec![false; self.h.elements.len()];
-        for i in (0..self.h.elements.len()).rev() {
-            timed[i] = match self.h.elements[i].children {
-                Children::Time(_) => true,
-                Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
-                Children::None => false,
-            };
-        }
-        let mut by_recv: std::collections::BTreeMap<ElemId, Vec<(ElemId, f64)>> =
-            std::collections::BTreeMap::new();
-        for l in &self.links {
-            if let Source::Element(e) = l.source {
-                if is_cluster(e) || is_cluster(l.receiver) || l.coef[0][0] == 0.0 {
-                    continue;
-                }
-                let (tk, tl) = (self.h.get(l.receiver).interval, self.h.get(e).interval);
-                if tk.within(tl) && timed[e as usize] {
-                    by_recv
-                        .entry(l.receiver)
-                        .or_default()
-                        .push((e, l.coef[0][0]));
-                }
-            }
-        }
-        if by_recv.is_empty() {
+        let receivers = self.budget_receivers();
+        if receivers.is_empty() {
             return false;
         }
-        let receivers: Vec<(ElemId, Vec<(ElemId, f64)>)> = by_recv.into_iter().collect();
         let mut changed = false;
         loop {
-            let this = &*self;
-            let mut split: Vec<ElemId> = receivers
-                .par_iter()
-                .with_min_len(8)
-                .flat_map_iter(|(k, links)| {
-                    crate::time_detail::time_leaves(&this.h, *k)
-                        .into_iter()
-                        .filter(|&n| {
-                            this.tr.can_split_time(this.h.get(n).interval)
-                                && this.leaf_time_error(n, links) > this.eps
-                        })
-                        .collect::<Vec<_>>()
-                })
-                .collect();
+            let mut split = self.over_budget(&receivers);
             // A time leaf split in space (none of its descendants split in time) is halved
             // by halving each of its leaves; receivers nested in time share leaves.
             let mut leaves = Vec::new();
@@ -234,40 +202,103 @@ impl Solver<'_> {
         changed
     }
 
-    /// ‖e_n‖∞ of [`Self::refine_receiver_time`] for time leaf `n` of a receiver with element
-    /// links `links` (emitter, mean factor ḡ).
+    /// The receivers of [`Self::refine_receiver_time`] with their element links (emitter, mean
+    /// factor ḡ) whose emitter is split in time somewhere below and covers the receiver's
+    /// interval, in element order.
+    pub(super) fn budget_receivers(&self) -> Vec<(ElemId, Vec<(ElemId, f64)>)> {
+        // Whether each element's subtree is split in time (children come after their
+        // parents, so one pass from the end fills it).
+        let mut timed = vec![false; self.h.elements.len()];
+        for i in (0..self.h.elements.len()).rev() {
+            timed[i] = match self.h.elements[i].children {
+                Children::Time(_) => true,
+                Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
+                Children::None => false,
+            };
+        }
+        let mut by_recv: std::collections::BTreeMap<ElemId, Vec<(ElemId, f64)>> =
+            std::collections::BTreeMap::new();
+        for l in &self.links {
+            if let Source::Element(e) = l.source {
+                if is_cluster(e) || is_cluster(l.receiver) || l.coef[0][0] == 0.0 {
+                    continue;
+                }
+                let (tk, tl) = (self.h.get(l.receiver).interval, self.h.get(e).interval);
+                if tk.within(tl) && timed[e as usize] {
+                    by_recv
+                        .entry(l.receiver)
+                        .or_default()
+                        .push((e, l.coef[0][0]));
+                }
+            }
+        }
+        by_recv.into_iter().collect()
+    }
+
+    /// The time leaves of `receivers` over their temporal budget that can still be halved.
+    pub(super) fn over_budget(&self, receivers: &[(ElemId, Vec<(ElemId, f64)>)]) -> Vec<ElemId> {
+        receivers
+            .par_iter()
+            .with_min_len(8)
+            .flat_map_iter(|(k, links)| {
+                crate::time_detail::time_leaves(&self.h, *k)
+                    .into_iter()
+                    .filter(|&n| {
+                        self.tr.can_split_time(self.h.get(n).interval)
+                            && self.leaf_time_error(n, links) > 1.0
+                    })
+                    .collect::<Vec<_>>()
+            })
+            .collect()
+    }
+
+    /// The largest |e_n(τ)| / (δ·max(R_n(τ), ε(τ))) of [`Self::refine_receiver_time`] for time
+    /// leaf `n` of a receiver with element links `links` (emitter, mean factor ḡ): above 1 the
+    /// leaf is halved.
     pub(super) fn leaf_time_error(&self, n: ElemId, links: &[(ElemId, f64)]) -> f64 {
         let el = self.h.get(n);
         let rho = self.rho[el.patch as usize];
         let clock = &self.tr.clock;
         let over: Vec<Rgb> = links
             .iter()
-            .map(|&(l, _)| crate::time_detail::emitter_over(&self.h, l, el.interval))
+            .map(|&(l, _)| {
+                crate::time_detail::emitter_over(&self.h, &self.profiles, l, el.interval)
+            })
             .collect();
+        let delta = self.settings.threshold / TIME_COHERENCE;
         let mut worst: f64 = 0.0;
         for tau in clock.control_times(el.interval) {
             let s = clock.s(el.interval, tau);
             let mut e = [0.0; 3];
+            let mut r = [0.0; 3];
             for (&(l, g), ov) in links.iter().zip(&over) {
-                // Read as deep as the deposits read (else detail they never deliver keeps
-                // the leaf splitting down to the time floor).
-                let fine = self.fine_value(l, tau, crate::time_detail::SPACE_DEPTH);
+                // Read as the deposits read (else detail they never deliver keeps the leaf
+                // splitting down to the time floor).
+                let fine = self.profiles.value_at(&self.h, l, tau, clock.duration);
                 for ch in 0..3 {
                     e[ch] += g * (fine[ch] - crate::basis::eval(&ov[ch], self.h.order, s));
+                    r[ch] += g * fine[ch];
                 }
             }
-            let w = 1.0 / self.brightness_at(tau);
+            let floor = self.eps * self.brightness_at(tau);
             for ch in 0..3 {
-                worst = worst.max(w * (rho[ch] * e[ch]).abs());
+                let allowed = delta * floor.max((rho[ch] * r[ch]).abs());
+                if allowed > 0.0 {
+                    worst = worst.max((rho[ch] * e[ch]).abs() / allowed);
+                }
             }
         }
         worst
     }
 
     /// Faces whose emission changes over time get their own time refinement: an element is
-    /// halved while its projected emission differs from the emission track at the oracle's
-    /// control times by more than the threshold times the face's brightest emission. (No link
-    /// oracle would see this error: it lies in the emitter's own coefficients.)
+    /// halved while its projected emission differs from the emission track at one of the
+    /// frames t it covers ([`crate::transport::Clock::frame_times`]) by more than δ·max(E(t), Ē/10), δ = threshold /
+    /// [`TIME_COHERENCE`], E(t) the face's emission then (largest channel) and Ē its mean over
+    /// the frames: the error is in the light of every surface the face lights, with one sign,
+    /// so it is held relative to the emission at that time (against the brightest emission a
+    /// frame at a ninth of the peak came out 21 % dark). No link oracle would see this error:
+    /// it lies in the emitter's own coefficients.
     pub(super) fn refine_emission(&mut self) {
         if self.tr.clock.fixed.is_some() {
             return;
@@ -285,37 +316,38 @@ impl Solver<'_> {
             {
                 continue;
             }
-            let peak = self.tr.objects[obj]
-                .emission_scale
+            let base = self.tr.patches[patch as usize]
+                .emission
                 .iter()
                 .copied()
-                .fold(0.0, f64::max)
-                * self.tr.patches[patch as usize]
-                    .emission
-                    .iter()
-                    .copied()
-                    .fold(0.0, f64::max);
+                .fold(0.0, f64::max);
+            let scales = &self.tr.objects[obj].emission_scale;
+            let mean = base * scales.iter().map(|v| v.abs()).sum::<f64>() / scales.len() as f64;
+            let delta = self.settings.threshold / TIME_COHERENCE;
             let mut stack = vec![root];
             while let Some(e) = stack.pop() {
                 let iv = self.h.get(e).interval;
                 let err = self
                     .tr
                     .clock
-                    .control_times(iv)
+                    .frame_times(iv)
                     .iter()
                     .map(|&t| {
                         let want = self.tr.emission_at(patch, t);
                         let s = self.tr.clock.s(iv, t);
+                        let allowed =
+                            delta * want.iter().map(|v| v.abs()).fold(0.1 * mean, f64::max);
                         (0..3)
                             .map(|ch| {
                                 (crate::basis::eval(&self.h.get(e).emission[ch], order, s)
                                     - want[ch])
                                     .abs()
+                                    / allowed
                             })
                             .fold(0.0, f64::max)
                     })
                     .fold(0.0, f64::max);
-                if err > self.settings.threshold * peak && self.tr.can_split_time(iv) {
+                if err > 1.0 && self.tr.can_split_time(iv) {
                     let kids = self.split_time(e);
                     for c in kids {
                         let el = &mut self.h.elements[c as usize];

@@ -265,8 +265,14 @@ impl Solver<'_> {
                 let clock = &self.tr.clock;
                 let times = clock.control_times(ek.interval);
                 let s_recv: Vec<f64> = times.iter().map(|t| clock.s(ek.interval, *t)).collect();
-                let emit_at: Vec<[f64; 3]> =
-                    times.iter().map(|t| self.fine_value(e, *t, 3)).collect();
+                let emit_at: Vec<[f64; 3]> = if self.time_detail() {
+                    times
+                        .iter()
+                        .map(|&t| self.profiles.value_at(&self.h, e, t, clock.duration))
+                        .collect()
+                } else {
+                    times.iter().map(|t| self.fine_value(e, *t, 3)).collect()
+                };
                 let nc = self.tr.control_points(&ek.region).len();
                 let extra: Vec<[f64; 3]> = if self.time_detail()
                     && crate::time_detail::has_detail(&self.h, l.receiver, e)
@@ -277,6 +283,7 @@ impl Solver<'_> {
                         .map(|&t| {
                             crate::time_detail::deposit_mean_at(
                                 &self.h,
+                                &self.profiles,
                                 l.receiver,
                                 e,
                                 l.coef[0][0],
@@ -314,7 +321,12 @@ impl Solver<'_> {
                         }
                     }
                 }
-                let spread = spread / share.clamp(1e-6, 1.0);
+                // Over time the spread is a time mean: held to ε at the receiver's mean
+                // brightness, as its control errors are at each time (else the dim half of a
+                // light switched off at mid-clip kept the coarse emitters of a static solve at
+                // the clip's mean brightness).
+                let spread =
+                    spread / share.clamp(1e-6, 1.0) * eps / self.eps_mean_over(ek.interval);
                 if spread > max_err && max_err + spread > eps {
                     return Verdict::Emitter;
                 }

@@ -85,6 +85,30 @@ impl Clock {
             .map(|j| a + (b - a) * j as f64 / (n - 1) as f64)
             .collect()
     }
+    /// The output's frame times f / fps inside `iv` (both ends included), the frames the
+    /// solution is read at; the middle of `iv` when none falls in it. (The last frame's
+    /// interval [T − 1/fps, T) holds no later frame: a track is flat there, and a fit's kink
+    /// at its end is never seen.)
+    #[must_use]
+    pub fn frame_times(&self, iv: Interval) -> Vec<f64> {
+        if let Some(t) = self.fixed {
+            return vec![t];
+        }
+        let (a, b) = self.bounds(iv);
+        let first = (a * self.fps - 1e-9).ceil().max(0.0) as usize;
+        let last = ((b * self.fps + 1e-9).floor() as usize)
+            .min(((self.duration * self.fps).round() as usize).saturating_sub(1));
+        let out: Vec<f64> = (first..=last)
+            .map(|f| f as f64 / self.fps)
+            .filter(|t| *t >= a - 1e-12 && *t <= b + 1e-12)
+            .collect();
+        if out.is_empty() {
+            vec![0.5 * (a + b)]
+        } else {
+            out
+        }
+    }
+
     /// Middle of an interval.
     #[must_use]
     pub fn mid(&self, iv: Interval) -> f64 {

@@ -394,7 +394,20 @@ impl Transport {
     pub fn emission_at(&self, patch: u32, t: f64) -> [f64; 3] {
         let p = &self.patches[patch as usize];
         let scale = &self.objects[p.object as usize].emission_scale;
-        let k = lerp_track(scale, t, self.clock.fps, |a, b, s| a + s * (b - a)).unwrap_or(1.0);
+        let k = match scale.len() {
+            0 => 1.0,
+            1 => scale[0],
+            n => {
+                // Linear between frames, and past the last frame along its last segment
+                // (never below 0): the clip's last interval [T − 1/fps, T) holds no frame, and
+                // a track held flat there put a kink into every fit over it, so a linear ramp
+                // was no longer one polynomial (a keyed cap was split in time for nothing).
+                let u = (t * self.clock.fps).max(0.0);
+                let i = (u.floor() as usize).min(n - 2);
+                let s = u - i as f64;
+                (scale[i] + s * (scale[i + 1] - scale[i])).max(0.0)
+            }
+        };
         p.emission.map(|v| v * k)
     }
 
