@@ -450,6 +450,25 @@ impl Solver<'_> {
                 self.stats.refine_seconds += t.elapsed().as_secs_f64();
             }
         }
+        // The temporal budget is checked with each refinement pass, and the radiance moves on
+        // after the last one: check it once more on the converged radiance, and gather again
+        // where a time leaf was halved (at most a few rounds; each changes little).
+        for _ in 0..3 {
+            self.progress.check()?;
+            let t = Instant::now();
+            let split = self.refine_receiver_time();
+            self.stats.refine_seconds += t.elapsed().as_secs_f64();
+            if !split {
+                break;
+            }
+            let t = Instant::now();
+            self.gather();
+            self.stats.gather_seconds += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            self.push_pull();
+            self.build_profiles();
+            self.stats.push_pull_seconds += t.elapsed().as_secs_f64();
+        }
         Ok(())
     }
 

@@ -40,6 +40,41 @@ pub(super) fn lerp_track<T: Copy>(
     }
 }
 
+/// A strength track at time t: linear between frames, and past the last frame along its last
+/// segment, never below 0 (per component). The clip's last interval [T − 1/fps, T) holds no
+/// frame; a track held flat there put a kink into every fit over it, so a linear ramp was no
+/// longer one polynomial over the clip. (Positions and directions stay clamped.)
+pub(super) fn strength_track<const N: usize>(v: &[[f64; N]], t: f64, fps: f64) -> Option<[f64; N]> {
+    match v.len() {
+        0 => None,
+        1 => Some(v[0]),
+        n => {
+            let u = (t * fps).max(0.0);
+            let i = (u.floor() as usize).min(n - 2);
+            let s = u - i as f64;
+            let mut out = [0.0; N];
+            for (k, o) in out.iter_mut().enumerate() {
+                *o = (v[i][k] + s * (v[i + 1][k] - v[i][k])).max(0.0);
+            }
+            Some(out)
+        }
+    }
+}
+
+/// [`strength_track`] of a scalar track.
+pub(super) fn strength_scalar(v: &[f64], t: f64, fps: f64) -> Option<f64> {
+    match v.len() {
+        0 => None,
+        1 => Some(v[0]),
+        n => {
+            let u = (t * fps).max(0.0);
+            let i = (u.floor() as usize).min(n - 2);
+            let s = u - i as f64;
+            Some((v[i] + s * (v[i + 1] - v[i])).max(0.0))
+        }
+    }
+}
+
 impl LightTrack {
     pub(super) fn new(l: &crate::scene::Light) -> Self {
         let n = l.color.len().max(l.intensity.len());
@@ -85,13 +120,7 @@ impl LightTrack {
     /// receiver points evaluated at that time. `None` without a colour track; a track the
     /// light's kind does not use may be absent.
     fn state(&self, t: f64, fps: f64) -> Option<LightState> {
-        let rgb = lerp_track(&self.rgb, t, fps, |a, b, s| {
-            [
-                a[0] + s * (b[0] - a[0]),
-                a[1] + s * (b[1] - a[1]),
-                a[2] + s * (b[2] - a[2]),
-            ]
-        })?;
+        let rgb = strength_track(&self.rgb, t, fps)?;
         let position = match self.kind {
             LightKind::Sun | LightKind::Environment => None,
             _ => lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s)),

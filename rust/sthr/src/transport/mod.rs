@@ -26,7 +26,6 @@ mod occluders;
 mod point_query;
 pub use clock::{Clock, CONTROL_TIMES};
 pub use kernel::ElementTransfer;
-use lights::lerp_track;
 pub(crate) use lights::splitmix64;
 pub use lights::{LightTrack, LightTransfer, ENV_DIRECTIONS, ENV_RINGS, ENV_WEDGES, SPHERE_RAYS};
 pub(crate) use occluders::{LinkRays, Occluders};
@@ -357,7 +356,7 @@ impl Transport {
         let fps = self.clock.fps;
         let mut c: Coeffs = [0.0; MAX_ORDER];
         if let Some(t) = self.clock.fixed {
-            c[0] = lerp_track(scale, t, fps, |a, b, s| a + s * (b - a)).unwrap_or(1.0);
+            c[0] = self.emission_scale_at(p.object as usize, t);
         } else if scale.len() <= 1 {
             c[0] = scale.first().copied().unwrap_or(1.0);
         } else {
@@ -368,7 +367,7 @@ impl Transport {
                 let t1 = (((t0 * fps).floor() + 1.0) / fps).min(b);
                 for (s, w) in g.nodes.iter().zip(&g.weights) {
                     let t = t0 + s * (t1 - t0);
-                    let v = lerp_track(scale, t, fps, |x, y, s| x + s * (y - x)).unwrap_or(1.0);
+                    let v = self.emission_scale_at(p.object as usize, t);
                     for i in 0..self.order {
                         c[i] += w * (t1 - t0) / (b - a) * v * phi(i, self.clock.s(iv, t));
                     }
@@ -388,26 +387,19 @@ impl Transport {
         out
     }
 
+    /// An object's `emission_scale` at time t ([`lights::strength_scalar`]; 1 without a
+    /// track).
+    fn emission_scale_at(&self, object: usize, t: f64) -> f64 {
+        lights::strength_scalar(&self.objects[object].emission_scale, t, self.clock.fps)
+            .unwrap_or(1.0)
+    }
+
     /// Emitted radiance of patch `patch` at time t: Lₑ times the object's emission scale,
     /// interpolated linearly between frames.
     #[must_use]
     pub fn emission_at(&self, patch: u32, t: f64) -> [f64; 3] {
         let p = &self.patches[patch as usize];
-        let scale = &self.objects[p.object as usize].emission_scale;
-        let k = match scale.len() {
-            0 => 1.0,
-            1 => scale[0],
-            n => {
-                // Linear between frames, and past the last frame along its last segment
-                // (never below 0): the clip's last interval [T − 1/fps, T) holds no frame, and
-                // a track held flat there put a kink into every fit over it, so a linear ramp
-                // was no longer one polynomial (a keyed cap was split in time for nothing).
-                let u = (t * self.clock.fps).max(0.0);
-                let i = (u.floor() as usize).min(n - 2);
-                let s = u - i as f64;
-                (scale[i] + s * (scale[i + 1] - scale[i])).max(0.0)
-            }
-        };
+        let k = self.emission_scale_at(p.object as usize, t);
         p.emission.map(|v| v * k)
     }
 
