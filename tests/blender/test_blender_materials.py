@@ -230,12 +230,6 @@ def test_keyframed_add_shader_emitter_is_followed_in_a_closed_sphere(empty_scene
 
 @pytest.mark.needs_sthr
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 21: at Default the rest of the sphere is 1.9 % too bright at the first frame and "
-    "the cap 1.3 % too dark at the last (the indirect light follows the ramp too slowly), so the "
-    "issue's 1 % target is not met yet",
-)
 def test_closed_sphere_meets_one_percent_at_default(empty_scene, sthr):
     """Issue 15's target: every frame within 1 % of the closed form, cap and rest, at Default."""
     cap, rest = _sphere_errors("DEFAULT")

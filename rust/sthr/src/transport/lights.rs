@@ -40,39 +40,35 @@ pub(super) fn lerp_track<T: Copy>(
     }
 }
 
+/// The frame segment (i, s) of a track of n ≥ 2 values at time t: between frames i and i + 1
+/// at fraction s, and past the last frame along the last segment (s > 1).
+fn segment(n: usize, t: f64, fps: f64) -> (usize, f64) {
+    let u = (t * fps).max(0.0);
+    let i = (u.floor() as usize).min(n - 2);
+    (i, u - i as f64)
+}
+
 /// A strength track at time t: linear between frames, and past the last frame along its last
 /// segment, never below 0 (per component). The clip's last interval [T − 1/fps, T) holds no
 /// frame; a track held flat there put a kink into every fit over it, so a linear ramp was no
 /// longer one polynomial over the clip. (Positions and directions stay clamped.)
 pub(super) fn strength_track<const N: usize>(v: &[[f64; N]], t: f64, fps: f64) -> Option<[f64; N]> {
-    match v.len() {
-        0 => None,
-        1 => Some(v[0]),
-        n => {
-            let u = (t * fps).max(0.0);
-            let i = (u.floor() as usize).min(n - 2);
-            let s = u - i as f64;
-            let mut out = [0.0; N];
-            for (k, o) in out.iter_mut().enumerate() {
-                *o = (v[i][k] + s * (v[i + 1][k] - v[i][k])).max(0.0);
-            }
-            Some(out)
-        }
+    if v.len() < 2 {
+        return v.first().copied();
     }
+    let (i, s) = segment(v.len(), t, fps);
+    Some(std::array::from_fn(|k| {
+        (v[i][k] + s * (v[i + 1][k] - v[i][k])).max(0.0)
+    }))
 }
 
 /// [`strength_track`] of a scalar track.
 pub(super) fn strength_scalar(v: &[f64], t: f64, fps: f64) -> Option<f64> {
-    match v.len() {
-        0 => None,
-        1 => Some(v[0]),
-        n => {
-            let u = (t * fps).max(0.0);
-            let i = (u.floor() as usize).min(n - 2);
-            let s = u - i as f64;
-            Some((v[i] + s * (v[i + 1] - v[i])).max(0.0))
-        }
+    if v.len() < 2 {
+        return v.first().copied();
     }
+    let (i, s) = segment(v.len(), t, fps);
+    Some((v[i] + s * (v[i + 1] - v[i])).max(0.0))
 }
 
 impl LightTrack {
