@@ -163,10 +163,19 @@ impl Profiles {
         let j = iv.level - own.level;
         let rel = iv.index - (own.index << j);
         if j <= depth {
+            // Pulled pairwise in place on the stack (called per link and time leaf in every
+            // gather): the same pulls, in the same order, as `coarsen`.
             let span = 1usize << (depth - j);
-            let mut run: Vec<Rgb> = pieces[rel as usize * span..(rel as usize + 1) * span].to_vec();
-            while run.len() > 1 {
-                run = coarsen(h, &run);
+            let mut run = [ZERO; 1 << PROFILE_DEPTH];
+            run[..span].copy_from_slice(&pieces[rel as usize * span..(rel as usize + 1) * span]);
+            let mut n = span;
+            while n > 1 {
+                for m in 0..n / 2 {
+                    for ch in 0..3 {
+                        run[m][ch] = h.two_scale.pull(&run[2 * m][ch], &run[2 * m + 1][ch]);
+                    }
+                }
+                n /= 2;
             }
             run[0]
         } else {

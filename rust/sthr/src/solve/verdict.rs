@@ -61,10 +61,12 @@ impl Solver<'_> {
         if self.brightness.is_empty() {
             return self.eps;
         }
-        let clock = &self.tr.clock;
-        let times = clock.control_times(iv);
-        let mean = times.iter().map(|&t| self.brightness_at(t)).sum::<f64>() / times.len() as f64;
-        self.eps * mean
+        self.eps * self.brightness_mean(&self.tr.clock.control_times(iv))
+    }
+
+    /// The mean of the brightness profile at `times`.
+    fn brightness_mean(&self, times: &[f64]) -> f64 {
+        times.iter().map(|&t| self.brightness_at(t)).sum::<f64>() / times.len() as f64
     }
 
     /// Errors `errs[c·nt + m]` at the nt control times of a link over `iv` (its interval's
@@ -325,8 +327,13 @@ impl Solver<'_> {
                 // brightness, as its control errors are at each time (else the dim half of a
                 // light switched off at mid-clip kept the coarse emitters of a static solve at
                 // the clip's mean brightness).
-                let spread =
-                    spread / share.clamp(1e-6, 1.0) * eps / self.eps_mean_over(ek.interval);
+                // (`times` are the receiver's control times: those of `eps_mean_over`.)
+                let eps_mean = if self.brightness.is_empty() {
+                    self.eps
+                } else {
+                    self.eps * self.brightness_mean(&times)
+                };
+                let spread = spread / share.clamp(1e-6, 1.0) * eps / eps_mean;
                 if spread > max_err && max_err + spread > eps {
                     return Verdict::Emitter;
                 }
