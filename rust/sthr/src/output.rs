@@ -10,7 +10,7 @@
 //! Negative values that a higher-order time basis can produce are clamped to 0 and counted.
 
 use crate::error::{Error, Result};
-use crate::hierarchy::{Hierarchy, Rgb};
+use crate::hierarchy::{ElemId, Hierarchy, Rgb};
 use crate::scene::{FrameRange, Scene};
 use crate::stats::Stats;
 use crate::transport::Transport;
@@ -24,9 +24,14 @@ pub struct Part {
     pub transport: Transport,
     /// Elements and their radiance.
     pub hierarchy: Hierarchy,
-    /// With `Settings::final_gather`: the element and light links between faces, sorted by
-    /// receiver (empty otherwise).
+    /// With `Settings::final_gather`: every link, sorted by receiver (cluster receivers last;
+    /// empty otherwise).
     pub gather_links: Vec<GatherLink>,
+    /// With `Settings::final_gather`: for each face root that is a member of a receiving
+    /// cluster, the links it takes a share of, sorted by member (empty otherwise).
+    pub member_links: Vec<MemberLink>,
+    /// The clusters the links name (their members are read by the final gather).
+    pub clusters: crate::cluster::Clusters,
     /// Whether the links were kept (`Settings::final_gather`).
     pub final_gather: bool,
     /// The final gather's descent tolerance, `Settings::gather_tolerance` × ε·scale (radiance
@@ -59,6 +64,24 @@ pub struct GatherLink {
     /// An element link's mean factor ḡ = I_kl[0][0], for its time-detail deposit
     /// (`crate::time_detail`); 0 for a light.
     pub g: f64,
+    /// The part of the animation the link covers (a cluster link's, after time splits; the
+    /// receiver's own interval otherwise): it carries nothing outside.
+    pub interval: crate::basis::Interval,
+    /// The link's kernel does not change over its interval (static ends and occluders): a
+    /// cluster emitter's member weights at a point are the same at every time.
+    pub constant: bool,
+}
+
+/// A face's share of a link with a cluster receiver (immediate push, seed §3.5): the member
+/// gathers `share` × the link's value.
+#[derive(Debug, Clone, Copy)]
+pub struct MemberLink {
+    /// The member: a face's root element.
+    pub member: crate::hierarchy::ElemId,
+    /// Index of the link in [`Part::gather_links`].
+    pub link: u32,
+    /// The member's share u_i.
+    pub share: f32,
 }
 
 /// Per-object output.
@@ -89,35 +112,68 @@ pub struct Solution {
     pub stats: Stats,
 }
 
-/// Final gather on one patch at face parameters `uv` and time t (see
-/// [`Solution::gathered_at`]).
-fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
+/// Final gather on one patch at face parameters `uv` and times `times` (see
+/// [`Solution::gathered_at`]). Each value is the same whatever the other times are: a link
+/// whose kernel is constant is read with one set of member weights, taken at the middle of its
+/// interval, at every time.
+fn gathered_on(
+    part: &Part,
+    patch: u32,
+    uv: [f64; 2],
+    times: &[f64],
+    values: Option<&[&[[f64; 3]]]>,
+) -> Vec<[f64; 3]> {
     let (h, tr) = (&part.hierarchy, &part.transport);
-    let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
-    let mut b = tr.eval(h, leaf, t);
-    let placed = tr.place(patch, t);
-    let (x, n) = (placed.point(uv), placed.normal);
     let rho = tr.patches[patch as usize].rho;
-    let rho_max = rho.iter().copied().fold(0.0, f64::max);
     let tol = part.gather_eps;
-    let vis = crate::visibility::Visibility::at(&tr.visibility, t);
-    let inside = |iv| {
+    let rho_max = rho.iter().copied().fold(0.0, f64::max);
+    let inside = |iv, t: f64| {
         let (a, z) = tr.clock.bounds(iv);
         tr.clock.fixed.is_some() || (a..=z).contains(&t)
     };
-    let mut id = leaf;
-    loop {
-        let s = tr.clock.s(h.get(id).interval, t);
-        let lo = part.gather_links.partition_point(|g| g.receiver < id);
-        for g in part.gather_links[lo..]
-            .iter()
-            .take_while(|g| g.receiver == id)
-        {
-            // What the link put in the leaf beyond its value pushed down: its time detail.
-            let mut detail = [0.0; 3];
-            let point = match g.source {
-                Source::Element(e) => {
-                    detail = crate::time_detail::deposit_at(
+    // What a link's emitter sends to x at t (cluster emitters through their members).
+    let point_of = |g: &GatherLink, x, n, t, vis: &dyn crate::visibility::VisibilityAt| match g
+        .source
+    {
+        Source::Element(e) if crate::cluster::is_cluster(e) => {
+            if !inside(g.interval, t) {
+                return [0.0; 3];
+            }
+            let members = &part.clusters.get(e).members;
+            let w = crate::cluster::control::member_weights(tr, h, members, x, n, patch, t, vis);
+            crate::cluster::control::members_send(tr, h, members, &w, t)
+        }
+        Source::Element(e) => {
+            if inside(h.get(e).interval, t) && inside(g.interval, t) {
+                tr.point_from_subtree(h, patch, x, n, e, t, vis, tol, rho_max)
+            } else {
+                [0.0; 3]
+            }
+        }
+        Source::Light(li) => tr.point_from_light(li as usize, patch, x, n, t, vis),
+    };
+    let at = |t: f64| {
+        let placed = tr.place(patch, t);
+        (placed.point(uv), placed.normal)
+    };
+    let mut out = Vec::with_capacity(times.len());
+    let mut snapshots = Vec::with_capacity(times.len());
+    let places: Vec<(glam::DVec3, glam::DVec3)> = times.iter().map(|&t| at(t)).collect();
+    for (&t, &(x, n)) in times.iter().zip(&places) {
+        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
+        let mut b = tr.eval(h, leaf, t);
+        let vis = crate::visibility::Visibility::at(&tr.visibility, t);
+        let mut id = leaf;
+        loop {
+            let s = tr.clock.s(h.get(id).interval, t);
+            let lo = part.gather_links.partition_point(|g| g.receiver < id);
+            for g in part.gather_links[lo..]
+                .iter()
+                .take_while(|g| g.receiver == id)
+            {
+                // What the link put in the leaf beyond its value pushed down: its time detail.
+                let detail = match g.source {
+                    Source::Element(e) if g.g != 0.0 => crate::time_detail::deposit_at(
                         h,
                         &part.profiles,
                         id,
@@ -126,29 +182,108 @@ fn gathered_on(part: &Part, patch: u32, uv: [f64; 2], t: f64) -> [f64; 3] {
                         t,
                         tr.clock.duration,
                         h.get(leaf).interval,
-                    );
-                    if inside(h.get(e).interval) {
-                        tr.point_from_subtree(h, patch, x, n, e, t, &*vis, tol, rho_max)
-                    } else {
-                        [0.0; 3]
-                    }
+                    ),
+                    _ => [0.0; 3],
+                };
+                let point = point_of(g, x, n, t, &*vis);
+                for ch in 0..3 {
+                    let mean: f64 = (0..tr.order)
+                        .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
+                        .sum();
+                    b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
                 }
-                Source::Light(li) => tr.point_from_light(li as usize, patch, x, n, t, &*vis),
-            };
-            for ch in 0..3 {
-                let mean: f64 = (0..tr.order)
-                    .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
-                    .sum();
-                b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
+            }
+            let parent = h.get(id).parent;
+            if parent == u32::MAX {
+                break;
+            }
+            id = parent;
+        }
+        out.push(b);
+        snapshots.push(vis);
+    }
+    // The face's shares of links to the clusters holding it (on its root, over the whole
+    // animation): u_i × the link's value replaced by what the emitter sends to x. The shares'
+    // sum Σ u_i λ is subtracted once; the member weights of constant links over the whole
+    // animation are summed per member and read with one radiance per member and time.
+    let root = h.roots[patch as usize];
+    let root_iv = h.get(root).interval;
+    let lo = part.member_links.partition_point(|m| m.member < root);
+    let mine = &part.member_links[lo..];
+    let n_mine = mine.iter().take_while(|m| m.member == root).count();
+    if n_mine == 0 {
+        return out;
+    }
+    let mut shared = crate::hierarchy::ZERO;
+    let mut weights: Vec<(ElemId, f64)> = Vec::new();
+    let mut points = vec![[0.0f64; 3]; times.len()];
+    for m in &mine[..n_mine] {
+        let g = &part.gather_links[m.link as usize];
+        let share = f64::from(m.share);
+        for ch in 0..3 {
+            for i in 0..tr.order {
+                shared[ch][i] += share * g.value[ch][i];
             }
         }
-        let parent = h.get(id).parent;
-        if parent == u32::MAX {
-            break;
+        match g.source {
+            Source::Element(e)
+                if g.constant && crate::cluster::is_cluster(e) && g.interval == root_iv =>
+            {
+                let members = &part.clusters.get(e).members;
+                let tm = tr.clock.mid(g.interval);
+                let (x, n) = at(tm);
+                let vis = crate::visibility::Visibility::at(&tr.visibility, tm);
+                let w =
+                    crate::cluster::control::member_weights(tr, h, members, x, n, patch, tm, &*vis);
+                weights.extend(
+                    members
+                        .iter()
+                        .zip(w)
+                        .filter(|(_, w)| *w > 0.0)
+                        .map(|(&e, w)| (e, w)),
+                );
+            }
+            _ => {
+                for (((p, &t), vis), &(x, n)) in
+                    points.iter_mut().zip(times).zip(&snapshots).zip(&places)
+                {
+                    let v = point_of(g, x, n, t, &**vis);
+                    for ch in 0..3 {
+                        p[ch] += v[ch];
+                    }
+                }
+            }
         }
-        id = parent;
     }
-    b
+    // Stable: a member's weights are summed in link order.
+    weights.sort_by_key(|(e, _)| *e);
+    let mut merged: Vec<(ElemId, f64)> = Vec::with_capacity(weights.len());
+    for (e, w) in weights {
+        match merged.last_mut() {
+            Some((last, acc)) if *last == e => *acc += w,
+            _ => merged.push((e, w)),
+        }
+    }
+    for ((b, p), (i, &t)) in out.iter_mut().zip(&points).zip(times.iter().enumerate()) {
+        let mut sent = *p;
+        for &(e, w) in &merged {
+            let v = match values {
+                Some(vals) => vals[i][h.get(e).patch as usize],
+                None => crate::cluster::control::value_at(tr, h, e, t),
+            };
+            for ch in 0..3 {
+                sent[ch] += v[ch] * w;
+            }
+        }
+        let s = tr.clock.s(root_iv, t);
+        for ch in 0..3 {
+            let mean: f64 = (0..tr.order)
+                .map(|i| shared[ch][i] * crate::basis::phi(i, s))
+                .sum();
+            b[ch] += rho[ch] * (sent[ch] - mean);
+        }
+    }
+    out
 }
 
 /// Emitted radiance Lₑ of an element at time t.
@@ -256,6 +391,26 @@ impl Solution {
         (v, h.get(leaf).area)
     }
 
+    /// Each frame's radiance of every face's root element, by patch (what the final gather
+    /// reads of a cluster's members): empty without a final gather.
+    fn root_values(&self) -> Vec<Vec<[f64; 3]>> {
+        if !self.parts.iter().any(|p| p.final_gather) {
+            return Vec::new();
+        }
+        (0..self.frames.count)
+            .into_par_iter()
+            .map(|frame| {
+                let part = self.part_for(frame);
+                let (h, tr) = (&part.hierarchy, &part.transport);
+                let t = self.frames.time(frame);
+                h.roots
+                    .iter()
+                    .map(|&r| crate::cluster::control::value_at(tr, h, r, t))
+                    .collect()
+            })
+            .collect()
+    }
+
     fn part_for(&self, frame: usize) -> &Part {
         if self.parts.len() == 1 {
             &self.parts[0]
@@ -290,8 +445,10 @@ impl Solution {
     /// receiver: the piecewise-constant
     /// element mean is replaced by the point value of the same links, so shadow and light edges
     /// inside a leaf are resolved where the output is sampled (seed §4 outputs at points; the
-    /// classic final gather of a radiosity solution). Links with a cluster at either end keep
-    /// their mean. `None` unless the solve kept its links (`Settings::final_gather`).
+    /// classic final gather of a radiosity solution). A link with a cluster at either end is
+    /// read at x through the emitter's members, Σ_j B_j(t) F(x → P_j) V
+    /// ([`crate::cluster::control::member_weights`]), in place of the share of its value the
+    /// face took. `None` unless the solve kept its links (`Settings::final_gather`).
     #[must_use]
     pub fn gathered_at(
         &self,
@@ -300,29 +457,77 @@ impl Solution {
         uv: [f64; 2],
         frame: usize,
     ) -> Option<[f64; 3]> {
+        self.gathered_frames(object, face, uv, &[frame])?.pop()
+    }
+
+    /// [`Self::gathered_at`] at several frames of one point, each value the same as the
+    /// frame's own call (links with a constant kernel share their point weights).
+    #[must_use]
+    pub fn gathered_frames(
+        &self,
+        object: usize,
+        face: usize,
+        uv: [f64; 2],
+        frames: &[usize],
+    ) -> Option<Vec<[f64; 3]>> {
+        self.gathered_frames_with(object, face, uv, frames, None)
+    }
+
+    /// [`Self::gathered_frames`] with, optionally, each frame's root radiance per patch
+    /// (`values[frame][patch]`, [`Self::root_values`]) read instead of evaluated.
+    fn gathered_frames_with(
+        &self,
+        object: usize,
+        face: usize,
+        uv: [f64; 2],
+        frames: &[usize],
+        values: Option<&[Vec<[f64; 3]>]>,
+    ) -> Option<Vec<[f64; 3]>> {
         self.patch_of.get(object)?.get(face)?;
         let Some((patch, uv)) = self.locate(object, face, uv) else {
-            return Some([0.0; 3]);
+            return Some(vec![[0.0; 3]; frames.len()]);
         };
-        if frame >= self.frames.count {
-            return Some([0.0; 3]);
-        }
-        let part = self.part_for(frame);
-        if !part.final_gather {
-            return None;
-        }
-        let t = self.frames.time(frame);
-        let mut b = gathered_on(part, patch, uv, t);
-        if let Some(&back) = self.back_of.get(&patch) {
-            // A two-sided face: what its back reflects (see Solution::leaf_value).
-            let (h, tr) = (&part.hierarchy, &part.transport);
-            let leaf = h.leaf_at(h.roots[back as usize], uv, t, tr.clock.duration);
-            let (bv, be) = (gathered_on(part, back, uv, t), emission_at(h, tr, leaf, t));
-            for ch in 0..3 {
-                b[ch] += bv[ch] - be[ch];
+        let mut out = vec![[0.0; 3]; frames.len()];
+        // Frames by the part that solved them (one for a space-time solve).
+        let mut done = vec![false; frames.len()];
+        for i in 0..frames.len() {
+            if done[i] || frames[i] >= self.frames.count {
+                continue;
+            }
+            let part = self.part_for(frames[i]);
+            if !part.final_gather {
+                return None;
+            }
+            let group: Vec<usize> = (i..frames.len())
+                .filter(|&j| {
+                    !done[j]
+                        && frames[j] < self.frames.count
+                        && std::ptr::eq(self.part_for(frames[j]), part)
+                })
+                .collect();
+            let times: Vec<f64> = group.iter().map(|&j| self.frames.time(frames[j])).collect();
+            let vals: Option<Vec<&[[f64; 3]]>> =
+                values.map(|v| group.iter().map(|&j| v[frames[j]].as_slice()).collect());
+            let vals = vals.as_deref();
+            let mut b = gathered_on(part, patch, uv, &times, vals);
+            if let Some(&back) = self.back_of.get(&patch) {
+                // A two-sided face: what its back reflects (see Solution::leaf_value).
+                let (h, tr) = (&part.hierarchy, &part.transport);
+                let bv = gathered_on(part, back, uv, &times, vals);
+                for ((v, bv), &t) in b.iter_mut().zip(bv).zip(&times) {
+                    let leaf = h.leaf_at(h.roots[back as usize], uv, t, tr.clock.duration);
+                    let be = emission_at(h, tr, leaf, t);
+                    for ch in 0..3 {
+                        v[ch] += bv[ch] - be[ch];
+                    }
+                }
+            }
+            for (&j, v) in group.iter().zip(b) {
+                out[j] = v;
+                done[j] = true;
             }
         }
-        Some(b)
+        Some(out)
     }
 
     /// Radiance at many (object, face, uv) points for every frame index in `frames`, frame
@@ -347,19 +552,37 @@ impl Solution {
                 value: threads.to_string(),
                 reason: e.to_string(),
             })?;
-        let jobs: Vec<(usize, usize)> = frames
-            .iter()
-            .flat_map(|&f| (0..points.len()).map(move |i| (f, i)))
-            .collect();
-        Ok(pool.install(|| {
-            jobs.par_iter()
-                .with_min_len(16)
-                .map(|&(f, i)| {
-                    let (o, face, uv) = points[i];
-                    self.output_at(o, face, uv, f)
+        let values = self.root_values();
+        let values = (!values.is_empty()).then_some(values.as_slice());
+        // Point by point over every frame (the final gather weighs a point's links with a
+        // constant kernel once), then frame major.
+        let per_point: Vec<Vec<[f64; 3]>> = pool.install(|| {
+            points
+                .par_iter()
+                .map(|&(o, face, uv)| {
+                    let in_range: Vec<usize> = frames
+                        .iter()
+                        .copied()
+                        .filter(|&f| f < self.frames.count)
+                        .collect();
+                    let mut gathered = self
+                        .gathered_frames_with(o, face, uv, &in_range, values)
+                        .map(Vec::into_iter);
+                    frames
+                        .iter()
+                        .map(|&f| match gathered.as_mut() {
+                            Some(g) if f < self.frames.count => g.next().unwrap_or([0.0; 3]),
+                            _ => self.radiance_at(o, face, uv, f),
+                        })
+                        .collect()
                 })
                 .collect()
-        }))
+        });
+        let mut out = Vec::with_capacity(frames.len() * points.len());
+        for k in 0..frames.len() {
+            out.extend(per_point.iter().map(|p| p[k]));
+        }
+        Ok(out)
     }
 
     /// Radiance at face parameters `uv` of (object, face) at frame index `frame` as the output
@@ -586,7 +809,57 @@ impl Solution {
                         .collect()
                 })
                 .collect();
+            // Corners that are one point of one surface: the same vertex, the same plane, the
+            // same material and sidedness. The final gather reads the point once, at the
+            // first of them.
+            let same_point = |a: usize, b: usize| {
+                let (fa, fb) = (slots[a].0, slots[b].0);
+                let (pa, pb) = (self.patch_of[oi][fa], self.patch_of[oi][fb]);
+                pa != u32::MAX
+                    && pb != u32::MAX
+                    && normals[fa].dot(normals[fb]) >= 1.0 - 1e-9
+                    && obj.reflectance[fa] == obj.reflectance[fb]
+                    && obj.emission[fa] == obj.emission[fb]
+                    && self.back_of.contains_key(&pa) == self.back_of.contains_key(&pb)
+            };
+            let first: Vec<usize> = (0..slots.len())
+                .map(|s| {
+                    by_vertex[&slots[s].2]
+                        .iter()
+                        .copied()
+                        .find(|&o| o == s || same_point(o, s))
+                        .unwrap_or(s)
+                })
+                .collect();
             let this = &*self;
+            // The final gather, point by point over every frame (a point's links with a
+            // constant kernel are weighed once for all frames).
+            let all_frames: Vec<usize> = (0..nframes).collect();
+            let values = self.root_values();
+            let gathered: Vec<Option<Vec<[f64; 3]>>> = if self.parts.iter().any(|p| p.final_gather)
+            {
+                let own: Vec<Option<Vec<[f64; 3]>>> = slots
+                    .par_iter()
+                    .enumerate()
+                    .map(|(si, &(f, uv, _))| {
+                        if first[si] != si {
+                            return None;
+                        }
+                        // A point 1 % of the way in from the corner: at the corner itself
+                        // shadow rays graze the neighbouring faces.
+                        let c = if mesh.face_sizes[f] == 3 {
+                            [1.0 / 3.0; 2]
+                        } else {
+                            [0.5; 2]
+                        };
+                        let inner = [uv[0] + 0.01 * (c[0] - uv[0]), uv[1] + 0.01 * (c[1] - uv[1])];
+                        this.gathered_frames_with(oi, f, inner, &all_frames, Some(&values))
+                    })
+                    .collect();
+                (0..slots.len()).map(|si| own[first[si]].clone()).collect()
+            } else {
+                Vec::new()
+            };
             let per_frame: Vec<(Vec<f32>, u64)> = (0..nframes)
                 .into_par_iter()
                 .map(|frame| {
@@ -594,24 +867,14 @@ impl Solution {
                     let t = this.frames.time(frame);
                     let raw: Vec<([f64; 3], f64)> = slots
                         .iter()
-                        .map(|&(f, uv, _)| {
+                        .enumerate()
+                        .map(|(si, &(f, uv, _))| {
                             let Some((p, on_patch)) = this.locate(oi, f, uv) else {
                                 return ([0.0; 3], 0.0);
                             };
                             let (value, area) = this.leaf_value(part, p, on_patch, t);
-                            if part.final_gather {
-                                // A point 1 % of the way in from the corner: at the corner
-                                // itself shadow rays graze the neighbouring faces.
-                                let c = if mesh.face_sizes[f] == 3 {
-                                    [1.0 / 3.0; 2]
-                                } else {
-                                    [0.5; 2]
-                                };
-                                let inner =
-                                    [uv[0] + 0.01 * (c[0] - uv[0]), uv[1] + 0.01 * (c[1] - uv[1])];
-                                if let Some(v) = this.gathered_at(oi, f, inner, frame) {
-                                    return (v, area);
-                                }
+                            if let Some(Some(v)) = gathered.get(si) {
+                                return (v[frame], area);
                             }
                             (value, area)
                         })

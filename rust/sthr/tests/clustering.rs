@@ -150,3 +150,42 @@ fn lit_room_clustered_agrees_with_unclustered() {
     }
     assert!(l1s[2] < l1s[0], "relative L1 did not fall: {l1s:?}");
 }
+
+/// The final gather reads every link at the output point, cluster links included: a cluster
+/// link hands each member face one share of its value (seed §3.5), and at a point the gather
+/// replaces that share by what the emitter's members send there, Σ_j B_j F(x → P_j) V. The
+/// clustered and unclustered gathers then read the same point transfers from emitters each
+/// solved within ε·scale, so at every corner and frame they are within ρ_max·2ε·scale ≤ 2ε·scale
+/// of each other (ΣF ≤ 1 over what a point sees), also at the contact edges where the leaf
+/// values are 6 ε·scale apart (`lit_room_clustered_agrees_with_unclustered`); and the relative
+/// L1 difference is below the leaf values'.
+#[test]
+fn final_gather_reads_cluster_links_at_points() {
+    let scene = sthr::scenes::lit_room(4, 0.5);
+    let eps = 0.05;
+    let with = |clustering: bool, final_gather: bool| {
+        let settings = Settings {
+            threshold: eps,
+            clustering,
+            clustering_min_faces: 0,
+            final_gather,
+            ..Settings::default()
+        };
+        solve(&scene, &settings, &Progress::new()).expect("solve")
+    };
+    let (c, u) = (with(true, true), with(false, true));
+    let (worst, l1) = compare(&c, &u, &scene, eps);
+    let (c0, u0) = (with(true, false), with(false, false));
+    let (worst0, l1_0) = compare(&c0, &u0, &scene, eps);
+    println!(
+        "gathered: worst {worst:.2} ε·scale, relative L1 {:.2} %; leaf values: worst {worst0:.2}, \
+         relative L1 {:.2} %",
+        100.0 * l1,
+        100.0 * l1_0
+    );
+    assert!(worst <= 2.0, "gathered {worst:.2} ε·scale apart");
+    assert!(
+        l1 < l1_0,
+        "gathered L1 {l1} not below the leaf values' {l1_0}"
+    );
+}

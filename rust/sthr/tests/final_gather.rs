@@ -253,7 +253,9 @@ fn the_gather_reads_a_refined_emitter_through_its_leaves() {
 }
 
 /// `Solution::sample` gives, frame major, exactly the point-by-point values (final gather when
-/// the links were kept, leaf values otherwise), whatever its thread count.
+/// the links were kept, leaf values otherwise), whatever its thread count; also clustered,
+/// where the gather weighs a point's constant cluster links once for all frames (the moving
+/// box makes the others change with time).
 #[test]
 fn batch_sampling_matches_point_by_point() {
     let scene = sthr::scenes::cornell(3);
@@ -261,10 +263,12 @@ fn batch_sampling_matches_point_by_point() {
         .flat_map(|o| [(o, 0, [0.3, 0.6]), (o, 0, [0.9, 0.1])])
         .collect();
     let frames = [0, 2];
-    for final_gather in [true, false] {
+    for (final_gather, clustering) in [(true, false), (false, false), (true, true)] {
         let settings = Settings {
             threshold: 0.2,
             final_gather,
+            clustering,
+            clustering_min_faces: 0,
             ..Settings::default()
         };
         let sol = solve(&scene, &settings, &Progress::new()).expect("solve");

@@ -31,7 +31,7 @@ use crate::basis::{phi, Interval};
 use crate::cluster::{is_cluster, Clusters};
 use crate::hierarchy::{Children, ElemId, Hierarchy, Rgb};
 use crate::transport::Transport;
-use crate::visibility::Visibility;
+use crate::visibility::{Visibility, VisibilityAt};
 use glam::DVec3;
 
 /// A cluster link as the oracle sees it.
@@ -294,12 +294,89 @@ fn part_factors(
     t: f64,
     tau: f64,
 ) -> Vec<Vec<(f64, f64)>> {
+    let vis = tr.visibility.at(t);
+    part_factors_with(tr, h, parts, points, t, Some(tau), &*vis)
+}
+
+/// What each member of a cluster sends to point x (normal n) of patch `patch` at time t, per
+/// unit radiance: w_j = F(x → P_j(t)) V(x, P_j, t), so that the radiance the members send is
+///
+/// D(x, t) = Σ_j B_j(t) w_j,
+///
+/// with the oracle's factors and visibility ([`cluster_errors`]: Lambert's exact factor for
+/// members near x, point-to-point beyond, shadow rays to the members carrying the most by
+/// their time-mean radiance and their visible fraction for the rest), `vis` a snapshot of the
+/// scene at t. The final gather reads a cluster link's light at a point through it (seed §4;
+/// the link itself carries the cluster approximation of seed §3.5); where the link's kernel is
+/// constant, one set of weights serves every frame.
+#[allow(clippy::too_many_arguments)]
+#[must_use]
+pub fn member_weights(
+    tr: &Transport,
+    h: &Hierarchy,
+    members: &[ElemId],
+    x: DVec3,
+    n: DVec3,
+    patch: u32,
+    t: f64,
+    vis: &dyn VisibilityAt,
+) -> Vec<f64> {
+    let point = ControlPoint {
+        x,
+        n,
+        patch,
+        rho: tr.patches[patch as usize].rho,
+        share: 1.0,
+        leads: true,
+    };
+    part_factors_with(tr, h, members, std::slice::from_ref(&point), t, None, vis)
+        .pop()
+        .map(|row| row.into_iter().map(|(f, v)| f * v).collect())
+        .unwrap_or_default()
+}
+
+/// D(x, t) = Σ_j B_j(t) w_j for weights from [`member_weights`].
+#[must_use]
+pub fn members_send(
+    tr: &Transport,
+    h: &Hierarchy,
+    members: &[ElemId],
+    w: &[f64],
+    t: f64,
+) -> [f64; 3] {
+    let mut out = [0.0; 3];
+    for (&e, &w) in members.iter().zip(w) {
+        if w > 0.0 {
+            let b = value_at(tr, h, e, t);
+            for ch in 0..3 {
+                out[ch] += b[ch] * w;
+            }
+        }
+    }
+    out
+}
+
+/// [`part_factors`] against a given snapshot of the scene.
+#[allow(clippy::too_many_arguments)]
+fn part_factors_with(
+    tr: &Transport,
+    h: &Hierarchy,
+    parts: &[ElemId],
+    points: &[ControlPoint],
+    t: f64,
+    tau: Option<f64>,
+    vis: &dyn VisibilityAt,
+) -> Vec<Vec<(f64, f64)>> {
     let placed: Vec<_> = parts.iter().map(|&e| tr.place(h.get(e).patch, t)).collect();
     let shape: Vec<(DVec3, f64, f64)> = parts
         .iter()
         .zip(&placed)
         .map(|(&e, f)| {
             let el = h.get(e);
+            if el.parent == u32::MAX {
+                let (c, r) = tr.whole_shape(el.patch, t);
+                return (c, r, el.area);
+            }
             let (poly, n) = f.polygon(&el.region);
             let c = poly[..n].iter().copied().sum::<DVec3>() / n as f64;
             let r = poly[..n]
@@ -312,14 +389,13 @@ fn part_factors(
     let bright: Vec<f64> = parts
         .iter()
         .map(|&e| {
-            value_at(tr, h, e, tau)
-                .iter()
-                .copied()
-                .fold(0.0, f64::max)
-                .max(0.0)
+            let b = match tau {
+                Some(tau) => value_at(tr, h, e, tau),
+                None => [0, 1, 2].map(|ch| h.get(e).b[ch][0]),
+            };
+            b.iter().copied().fold(0.0, f64::max).max(0.0)
         })
         .collect();
-    let vis = tr.visibility.at(t);
     let mut cast = 0u64;
     let mut out: Vec<Vec<(f64, f64)>> = Vec::with_capacity(points.len());
     for p in points {

@@ -18,7 +18,7 @@ use crate::cluster::{is_cluster, Clusters};
 use crate::error::{Error, Result};
 use crate::hierarchy::{Children, ElemId, Element, Hierarchy, Rgb, ZERO};
 use crate::oracle::{decide, element_errors, Verdict};
-use crate::output::{GatherLink, Part, Solution};
+use crate::output::{GatherLink, MemberLink, Part, Solution};
 use crate::progress::Progress;
 use crate::scene::Scene;
 use crate::settings::{Method, Settings};
@@ -351,16 +351,18 @@ fn solve_clock(
     let mut s = Solver::new(scene, settings, clock, order, progress, skipped);
     s.run(frame_of)?;
     let stats = s.finish_stats();
-    let gather_links = if settings.final_gather {
+    let (gather_links, member_links) = if settings.final_gather {
         s.gather_links()
     } else {
-        Vec::new()
+        (Vec::new(), Vec::new())
     };
     Ok((
         Part {
             transport: s.tr,
             hierarchy: s.h,
             gather_links,
+            member_links,
+            clusters: std::mem::take(&mut s.clusters),
             final_gather: settings.final_gather,
             gather_eps: settings.gather_tolerance * s.eps,
             profiles: s.profiles,
@@ -488,26 +490,40 @@ impl Solver<'_> {
 
     /// The links a final gather re-evaluates at points: element and light links between faces
     /// (not clusters), with their gathered value over the receiver, sorted by receiver.
-    fn gather_links(&self) -> Vec<GatherLink> {
-        let mut out: Vec<GatherLink> = self
-            .links
-            .iter()
-            .filter(|l| {
-                !is_cluster(l.receiver) && !matches!(l.source, Source::Element(e) if is_cluster(e))
-            })
-            .map(|l| GatherLink {
+    fn gather_links(&self) -> (Vec<GatherLink>, Vec<MemberLink>) {
+        // Stable: links of one receiver keep their order, so sums are deterministic.
+        let mut order: Vec<usize> = (0..self.links.len()).collect();
+        order.sort_by_key(|&i| self.links[i].receiver);
+        let mut out = Vec::with_capacity(order.len());
+        let mut members = Vec::new();
+        for i in order {
+            let l = &self.links[i];
+            let index = out.len() as u32;
+            out.push(GatherLink {
                 receiver: l.receiver,
                 source: l.source,
                 value: self.link_value(l),
                 g: match l.source {
-                    Source::Element(_) => l.coef[0][0],
-                    Source::Light(_) => 0.0,
+                    Source::Element(e) if !is_cluster(e) && !is_cluster(l.receiver) => l.coef[0][0],
+                    _ => 0.0,
                 },
-            })
-            .collect();
-        // Stable: links of one receiver keep their order, so sums are deterministic.
-        out.sort_by_key(|g| g.receiver);
-        out
+                interval: l.interval,
+                constant: l.cluster_flags & CLUSTER_CONSTANT != 0,
+            });
+            if is_cluster(l.receiver) {
+                for (&m, &share) in self.clusters.get(l.receiver).members.iter().zip(&l.control) {
+                    if share > 0.0 {
+                        members.push(MemberLink {
+                            member: m,
+                            link: index,
+                            share,
+                        });
+                    }
+                }
+            }
+        }
+        members.sort_by_key(|m| m.member);
+        (out, members)
     }
 
     fn finish_stats(&mut self) -> Stats {

@@ -78,10 +78,25 @@ pub struct Transport {
     far: f64,
     /// Swept world boxes of the moving objects: per object, per level, per index.
     swept: Vec<Option<SweptLevels>>,
+    /// Placements of the faces of static objects (the same at every time), by patch.
+    placed_static: Vec<Option<PlacedFace>>,
+    /// Corner mean and radius (largest corner distance from it) of each static whole face.
+    shape_static: Vec<Option<(DVec3, f64)>>,
     /// Shadow rays cast.
     pub rays: AtomicU64,
     /// Interaction matrices computed.
     pub interactions: AtomicU64,
+}
+
+/// Corner mean x̄ = (1/n) Σᵢ pᵢ of a placed whole face and its radius max |pᵢ − x̄|.
+fn whole_shape(f: &PlacedFace, n: usize) -> (DVec3, f64) {
+    let (poly, n) = f.polygon(&Region::whole(n));
+    let c = poly[..n].iter().copied().sum::<DVec3>() / n as f64;
+    let r = poly[..n]
+        .iter()
+        .map(|q| (*q - c).length())
+        .fold(0.0, f64::max);
+    (c, r)
 }
 
 impl Transport {
@@ -217,7 +232,21 @@ impl Transport {
             [e, 0.5],
             [1.0 / 3.0, 1.0 / 3.0],
         ];
+        let placed_static = patches
+            .iter()
+            .map(|p| {
+                let m = &motions[p.motion as usize];
+                m.is_static().then(|| p.place(&m.at(0.0)))
+            })
+            .collect::<Vec<Option<PlacedFace>>>();
+        let shape_static = placed_static
+            .iter()
+            .zip(&patches)
+            .map(|(f, p)| f.map(|f| whole_shape(&f, p.n as usize)))
+            .collect();
         Transport {
+            placed_static,
+            shape_static,
             skip_constant: true,
             shaft_culling: true,
             lights: scene.lights.iter().map(LightTrack::new).collect(),
@@ -241,9 +270,22 @@ impl Transport {
         }
     }
 
+    /// Corner mean x̄ and radius max |pᵢ − x̄| of the whole face of `patch` at time t.
+    #[must_use]
+    pub fn whole_shape(&self, patch: u32, t: f64) -> (DVec3, f64) {
+        if let Some(Some(s)) = self.shape_static.get(patch as usize) {
+            return *s;
+        }
+        let p = &self.patches[patch as usize];
+        whole_shape(&self.place(patch, t), p.n as usize)
+    }
+
     /// The face of `patch` placed at time t.
     #[must_use]
     pub fn place(&self, patch: u32, t: f64) -> PlacedFace {
+        if let Some(Some(f)) = self.placed_static.get(patch as usize) {
+            return *f;
+        }
         let p = &self.patches[patch as usize];
         p.place(&self.motions[p.motion as usize].at(t))
     }
