@@ -73,11 +73,12 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
     final_gather: BoolProperty(  # type: ignore[valid-type]
         name="Final Gather",
         description=(
-            "Compute each vertex colour at the vertex itself from the solution's links: sharp "
-            "shadow and spot-cone edges on finely tessellated meshes, like a Cycles vertex bake. "
-            "Slower; on faces with only four corners the face's mean is not kept"
+            "Compute each vertex colour at the vertex itself from the solution's links, like a "
+            "Cycles vertex bake: sharp shadow and spot-cone edges, and the light of grouped "
+            "(clustered) surfaces read at the vertex. About twice the bake time; on faces with "
+            "only four corners the face's mean is not kept"
         ),
-        default=False,
+        default=True,
     )
     object_source: EnumProperty(  # type: ignore[valid-type]
         name="Objects",

@@ -24,7 +24,7 @@ Usage::
 
     .venv/bin/python examples/blender/room.py --out DIR [--frames 24] [--cell 0.2]
         [--quality PREVIEW|DEFAULT|PRODUCTION] [--basis HAAR|M2|M3] [--threads T]
-        [--final-gather]
+        [--no-final-gather]
 
 Runs in bpy 4.2, 4.5 and 5.0; version differences go through the add-on's
 ``space_time_radiosity.blender.compat``.
@@ -76,7 +76,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--quality", default="DEFAULT", choices=["PREVIEW", "DEFAULT", "PRODUCTION"])
     ap.add_argument("--basis", default="M2", choices=["HAAR", "M2", "M3"])
     ap.add_argument("--threads", type=int, default=0, help="solver threads (0 = all cores)")
-    ap.add_argument("--final-gather", action="store_true", help="bake with the add-on's final gather")
+    ap.add_argument(
+        "--final-gather",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="bake with the add-on's final gather (its default; --no-final-gather for the leaf values)",
+    )
     ap.add_argument(
         "--artist-materials",
         action="store_true",

@@ -342,6 +342,9 @@ def test_spot_light_scaled_flat_keeps_its_direction_or_is_named(empty_scene):
     spot = lamp("Spot", location=(0.0, 0.0, 1.1), kind="SPOT")  # points down (−Z)
     spot.scale = (1.0, 1.0, 0.0)
     bpy.context.scene.frame_set(1)
+    # The cone's pool lies inside the cube's one-quad top: its face mean says whether the spot
+    # still points down (at the corners, where the final gather reads, the pool is dark).
+    bpy.context.scene.sthr.final_gather = False
     assert bpy.ops.sthr.bake() == {"FINISHED"}
     assert face_means(cube)[np.argmax(face_centres(cube)[:, 2])] > 0.5  # the top is lit
     spot.scale = (0.0, 1.0, 0.0)

@@ -67,7 +67,7 @@ class BakeSettings:
     threshold: float = 0.05
     smoothing_angle: float = math.radians(30.0)
     threads: int = 0
-    final_gather: bool = False
+    final_gather: bool = True
     collection: str | None = None
     surfaces: str = "AUTO"
 
