@@ -269,7 +269,7 @@ fn gathered_on(
         for &(e, w) in &merged {
             let v = match values {
                 Some(vals) => vals[i][h.get(e).patch as usize],
-                None => crate::cluster::control::value_at(tr, h, e, t),
+                None => crate::cluster::control::subtree_mean_at(tr, h, e, t),
             };
             for ch in 0..3 {
                 sent[ch] += v[ch] * w;
@@ -405,7 +405,7 @@ impl Solution {
                 let t = self.frames.time(frame);
                 h.roots
                     .iter()
-                    .map(|&r| crate::cluster::control::value_at(tr, h, r, t))
+                    .map(|&r| crate::cluster::control::subtree_mean_at(tr, h, r, t))
                     .collect()
             })
             .collect()

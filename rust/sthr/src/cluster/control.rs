@@ -335,7 +335,38 @@ pub fn member_weights(
         .unwrap_or_default()
 }
 
-/// D(x, t) = Σ_j B_j(t) w_j for weights from [`member_weights`].
+/// Area-mean radiance of element `e`'s subtree at time t, its leaves' values at t weighted by
+/// area, B̄_e(t) = Σ_leaves (A_c / A_e) B_c(t): the time detail of an element split in space
+/// before it is split in time (a moving shadow over a face), which its own coefficients hold
+/// only as their fit over its interval.
+#[must_use]
+pub fn subtree_mean_at(tr: &Transport, h: &Hierarchy, e: ElemId, t: f64) -> [f64; 3] {
+    let el = h.get(e);
+    match el.children {
+        Children::None => tr.eval(h, e, t),
+        Children::Time(ids) => {
+            subtree_mean_at(tr, h, ids[el.interval.child_of(t, tr.clock.duration)], t)
+        }
+        Children::Space(ids) => {
+            let total: f64 = ids.iter().map(|&c| h.get(c).area).sum();
+            if total <= 0.0 {
+                return tr.eval(h, e, t);
+            }
+            let mut out = [0.0; 3];
+            for c in ids {
+                let b = subtree_mean_at(tr, h, c, t);
+                let w = h.get(c).area / total;
+                for ch in 0..3 {
+                    out[ch] += w * b[ch];
+                }
+            }
+            out
+        }
+    }
+}
+
+/// D(x, t) = Σ_j B_j(t) w_j for weights from [`member_weights`], B_j(t) the member's
+/// [`subtree_mean_at`].
 #[must_use]
 pub fn members_send(
     tr: &Transport,
@@ -347,7 +378,7 @@ pub fn members_send(
     let mut out = [0.0; 3];
     for (&e, &w) in members.iter().zip(w) {
         if w > 0.0 {
-            let b = value_at(tr, h, e, t);
+            let b = subtree_mean_at(tr, h, e, t);
             for ch in 0..3 {
                 out[ch] += b[ch] * w;
             }
