@@ -114,9 +114,7 @@ fn gathered_on(
                 };
                 let point = point_of(g, x, n, t, &*vis);
                 for ch in 0..3 {
-                    let mean: f64 = (0..tr.order)
-                        .map(|i| g.value[ch][i] * crate::basis::phi(i, s))
-                        .sum();
+                    let mean = crate::basis::eval(&g.value[ch], tr.order, s);
                     b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
                 }
             }
@@ -204,9 +202,7 @@ fn gathered_on(
         }
         let s = tr.clock.s(root_iv, t);
         for ch in 0..3 {
-            let mean: f64 = (0..tr.order)
-                .map(|i| shared[ch][i] * crate::basis::phi(i, s))
-                .sum();
+            let mean = crate::basis::eval(&shared[ch], tr.order, s);
             b[ch] += rho[ch] * (sent[ch] - mean);
         }
     }
@@ -289,23 +285,25 @@ impl Solution {
             return Some(vec![[0.0; 3]; frames.len()]);
         };
         let mut out = vec![[0.0; 3]; frames.len()];
-        // Frames by the part that solved them (one for a space-time solve).
-        let mut done = vec![false; frames.len()];
-        for i in 0..frames.len() {
-            if done[i] || frames[i] >= self.frames.count {
+        // Runs of frames solved by one part (all of them for a space-time solve).
+        let mut i = 0;
+        while i < frames.len() {
+            if frames[i] >= self.frames.count {
+                i += 1;
                 continue;
             }
             let part = self.part_for(frames[i]);
             if !part.final_gather {
                 return None;
             }
-            let group: Vec<usize> = (i..frames.len())
-                .filter(|&j| {
-                    !done[j]
-                        && frames[j] < self.frames.count
-                        && std::ptr::eq(self.part_for(frames[j]), part)
-                })
-                .collect();
+            let mut end = i + 1;
+            while end < frames.len()
+                && frames[end] < self.frames.count
+                && std::ptr::eq(self.part_for(frames[end]), part)
+            {
+                end += 1;
+            }
+            let group: Vec<usize> = (i..end).collect();
             let times: Vec<f64> = group.iter().map(|&j| self.frames.time(frames[j])).collect();
             let vals: Option<Vec<&[[f64; 3]]>> =
                 values.map(|v| group.iter().map(|&j| v[frames[j]].as_slice()).collect());
@@ -325,8 +323,8 @@ impl Solution {
             }
             for (&j, v) in group.iter().zip(b) {
                 out[j] = v;
-                done[j] = true;
             }
+            i = end;
         }
         Some(out)
     }

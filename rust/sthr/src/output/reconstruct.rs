@@ -109,7 +109,7 @@ impl Solution {
                         this.gathered_frames_with(oi, f, inner, &all_frames, Some(&values))
                     })
                     .collect();
-                (0..slots.len()).map(|si| own[first[si]].clone()).collect()
+                own
             } else {
                 Vec::new()
             };
@@ -126,7 +126,7 @@ impl Solution {
                                 return ([0.0; 3], 0.0);
                             };
                             let (value, area) = this.leaf_value(part, p, on_patch, t);
-                            if let Some(Some(v)) = gathered.get(si) {
+                            if let Some(Some(v)) = gathered.get(first[si]) {
                                 return (v[frame], area);
                             }
                             (value, area)
