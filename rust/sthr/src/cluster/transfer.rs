@@ -670,6 +670,13 @@ impl Transport {
         // Static ends also see the same static occluders at every node: their verdicts are
         // cast once and reused, and only the moving candidates in the shaft at t are tested
         // per node ([`LinkRays`]).
+        // Receiving members' areas, for the means of their shares.
+        let member_area: Vec<f64> = if is_cluster(k) {
+            cl.get(k).members.iter().map(|&e| h.get(e).area).collect()
+        } else {
+            Vec::new()
+        };
+        let area_sum = member_area.iter().sum::<f64>().max(1e-300);
         let mut rays = LinkRays::new(self, occluders, all_static);
         for &(t, w) in &nodes {
             // None: nothing can block these rays; they are not cast (nor counted).
@@ -757,11 +764,19 @@ impl Transport {
                 }
             } else {
                 let e_i: Vec<f64> = geom.e_i.iter().map(|e| e.min(cap)).collect();
-                let mean = e_i.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                // Means over the members weighted by area, as the sample points behind Ṽ and
+                // the emitter's mix are spread: then Σ_i A_i u_i = Σ_i A_i, and the members
+                // are handed the light the samples measured over their area. (Unweighted, a
+                // cluster of many small faces and a few large ones handed each face its share
+                // of a count, not of an area.)
+                let area_mean = |v: &[f64]| {
+                    v.iter().zip(&member_area).map(|(x, a)| x * a).sum::<f64>() / area_sum
+                };
+                let mean = area_mean(&e_i);
                 // Member i's share E_i^β / mean E^β: its irradiance weighted by what the
                 // emitter's members send, so that a lamp among black faces is spread as the
                 // lamp is; the magnitude Ē is geometric.
-                let mean_beta = geom.e_beta.iter().sum::<f64>() / e_i.len().max(1) as f64;
+                let mean_beta = area_mean(&geom.e_beta);
                 let (dist, norm) = if mean_beta > 0.0 {
                     (&geom.e_beta, mean_beta)
                 } else {
