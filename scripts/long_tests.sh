@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The long cases that CI leaves out: the ignored Rust tests (the 2 000-face clustered-vs-
-# unclustered agreement, ≈ 90 s), the random closed scenes with 48 cases from a fresh seed, and a
+# unclustered agreement, ≈ 90 s, and SHELF's, several minutes and ≈ 2 GB), the random closed scenes with 48 cases from a fresh seed, and a
 # 10-minute fuzz run of the scene parser.
 #   bash scripts/long_tests.sh [FUZZ_SECONDS]
 set -euo pipefail

@@ -42,6 +42,10 @@ pub struct ClusterTransfer {
 /// 3 sides; it made the links from clusters to faces 3–7 % dark in the lit room.
 const NEAR: f64 = 3.0;
 
+/// Shadow rays per receiving member of a cluster link, for its share of the link's light
+/// ([`Transport::member_visibility`]).
+const MEMBER_RAYS: usize = 4;
+
 /// A member's placed polygon: corners, corner count, normal, two-sidedness.
 type PlacedPolygon = ([DVec3; 4], usize, DVec3, bool);
 
@@ -325,6 +329,115 @@ impl Transport {
             let recv = Members::new(at.iter().map(|&(x, n, two)| (x, n, 1.0, two)));
             recv.irradiance_from(&src)
         }
+    }
+
+    /// Visible fraction V_i of the emitter from each receiving member i of cluster `k` at time
+    /// t, for the immediate push (seed §3.5): the link's mean visibility Ṽ(t) comes from a few
+    /// sample points, and handing it to every member alike gives a member the emitter cannot
+    /// reach (a floor face under a rug 5 mm above it) the light of those it can (on SHELF the
+    /// rug came out 0.81 of the unclustered solve, docs/algorithm.md). One ray goes to each of
+    /// [`MEMBER_RAYS`] targets, each from its own place on the member (fixed in the face's
+    /// frame, so that the rays sample the member's area too): for a cluster emitter, its
+    /// members picked at the quantiles of β_j A_j; for a face emitter, its corners moved
+    /// halfway to its centroid. Each ray is weighted by its target's share and by the
+    /// point-to-point factor between the member and the target, so that a target behind the
+    /// member counts for nothing:
+    ///
+    /// V_i = Σ_r w_r g_ir v_ir / Σ_r w_r g_ir.
+    ///
+    /// Members that reflect nothing or face away from every target get 1 (their share is 0 or
+    /// unused). The rays are tested against the link's shaft candidates at t.
+    #[allow(clippy::too_many_arguments)]
+    fn member_visibility(
+        &self,
+        h: &Hierarchy,
+        cl: &crate::cluster::Clusters,
+        k: u32,
+        l: u32,
+        t: f64,
+        beta: &[f64],
+        occluders: Option<&crate::transport::Occluders>,
+    ) -> Vec<f64> {
+        use crate::cluster::is_cluster;
+        let recv = cl.get(k);
+        let frames = self.cluster_frames(h, recv, t);
+        // Targets: (point, normal, weight, object, face).
+        let mut targets: Vec<(DVec3, DVec3, f64, (u32, u32))> = Vec::new();
+        if is_cluster(l) {
+            let c = cl.get(l);
+            let fl = self.cluster_frames(h, c, t);
+            let weight: Vec<f64> = c
+                .members
+                .iter()
+                .zip(beta)
+                .map(|(&e, b)| b * h.get(e).area)
+                .collect();
+            for (j, w) in crate::cluster::quantile_picks(&weight, MEMBER_RAYS) {
+                let p = &self.patches[h.get(c.members[j]).patch as usize];
+                targets.push((fl[j].0, fl[j].1, w, (p.object, p.face)));
+            }
+        } else {
+            let el = h.get(l);
+            let f = self.place(el.patch, t);
+            let (poly, n) = f.polygon(&el.region);
+            let centre = poly[..n].iter().copied().sum::<DVec3>() / n as f64;
+            let p = &self.patches[el.patch as usize];
+            for q in &poly[..n] {
+                targets.push((0.5 * (*q + centre), f.normal, 1.0, (p.object, p.face)));
+            }
+        }
+        let snapshot = self.snapshot(t, occluders);
+        let mut cast = 0u64;
+        let out = recv
+            .members
+            .iter()
+            .zip(&frames)
+            .map(|(&e, &(_, n))| {
+                let el = h.get(e);
+                let rp = &self.patches[el.patch as usize];
+                if rp.rho.iter().all(|r| *r == 0.0) {
+                    return 1.0;
+                }
+                let face = self.place(el.patch, t);
+                let (mut seen, mut total) = (0.0, 0.0);
+                for (q, &(y, ny, w, ends)) in targets.iter().enumerate() {
+                    let hsh = splitmix64(
+                        u64::from(el.patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (q as u64 + 1),
+                    );
+                    let mut a = 0.1 + 0.8 * ((hsh >> 11) as f64 / (1u64 << 53) as f64);
+                    let mut b = 0.1 + 0.8 * ((splitmix64(hsh) >> 11) as f64 / (1u64 << 53) as f64);
+                    if el.region.is_tri() && a + b > 1.0 {
+                        (a, b) = (1.0 - a, 1.0 - b);
+                    }
+                    let x = face.point(el.region.to_face(a, b));
+                    let d = y - x;
+                    let r2 = d.length_squared().max(1e-300);
+                    let cx = n.dot(d);
+                    let cy = -ny.dot(d);
+                    let cx = if rp.two_sided { cx.abs() } else { cx.max(0.0) };
+                    let cy = if is_cluster(l) { cy.abs() } else { cy.max(0.0) };
+                    let g = w * cx * cy / (r2 * r2);
+                    if g <= 0.0 {
+                        continue;
+                    }
+                    total += g;
+                    let visible = snapshot.as_ref().is_none_or(|s| {
+                        cast += 1;
+                        s.visible(x, y, [(rp.object, rp.face), ends])
+                    });
+                    if visible {
+                        seen += g;
+                    }
+                }
+                if total > 0.0 {
+                    seen / total
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        self.rays.fetch_add(cast, Ordering::Relaxed);
+        out
     }
 
     /// Everything about a cluster link at time t that does not involve visibility: the
@@ -677,6 +790,16 @@ impl Transport {
             Vec::new()
         };
         let area_sum = member_area.iter().sum::<f64>().max(1e-300);
+        // Each receiving member's own visibility of the emitter, where one measure holds at
+        // every time of the link: its kernel is constant (static ends and occluders). Under a
+        // moving occluder it changes within the interval; measured at the middle for every
+        // link, the lit room's clustered leaf values came out further from the unclustered
+        // ones at ε = 0.025 than at 0.1 (relative L1 3.30 % against 3.03 %).
+        let member_vis = if is_cluster(k) && constant {
+            self.member_visibility(h, cl, k, l, t_mid, &beta, occluders)
+        } else {
+            vec![1.0; member_area.len()]
+        };
         let mut rays = LinkRays::new(self, occluders, all_static);
         for &(t, w) in &nodes {
             // None: nothing can block these rays; they are not cast (nor counted).
@@ -777,7 +900,21 @@ impl Transport {
                 // emitter's members send, so that a lamp among black faces is spread as the
                 // lamp is; the magnitude Ē is geometric.
                 let mean_beta = area_mean(&geom.e_beta);
-                let (dist, norm) = if mean_beta > 0.0 {
+                let base = if mean_beta > 0.0 { &geom.e_beta } else { &e_i };
+                // Each member's share follows its own visibility of the emitter (V_i); the
+                // magnitude Ē·Ṽ(t) is the sampled points'. A member none of whose rays arrive
+                // keeps a millionth of its share: the final gather reads the link at the
+                // member's points only where the member has a share, and a face mostly behind
+                // a pillar still has lit corners.
+                let seen: Vec<f64> = base
+                    .iter()
+                    .zip(&member_vis)
+                    .map(|(e, v)| e * v.max(1e-6))
+                    .collect();
+                let mean_seen = area_mean(&seen);
+                let (dist, norm) = if mean_seen > 0.0 {
+                    (&seen, mean_seen)
+                } else if mean_beta > 0.0 {
                     (&geom.e_beta, mean_beta)
                 } else {
                     (&e_i, mean)

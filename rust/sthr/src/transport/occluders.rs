@@ -198,7 +198,7 @@ impl Transport {
     /// A visibility snapshot at t for a link whose rays may meet only `occluders` (None: all
     /// objects), less the moving ones that are outside the shaft at t; None when nothing can
     /// block (every ray is visible and none is cast).
-    pub(super) fn snapshot(
+    pub(crate) fn snapshot(
         &self,
         t: f64,
         occluders: Option<&Occluders>,
