@@ -46,6 +46,14 @@ const NEAR: f64 = 3.0;
 /// ([`Transport::member_visibility`]).
 const MEMBER_RAYS: usize = 4;
 
+/// A fixed pseudo-random point (a, b) ∈ [0, 1)² for sample `q` of a patch: the same place in
+/// the face's own frame at every time and in every link.
+fn face_jitter(patch: u32, q: u64) -> (f64, f64) {
+    let hsh = splitmix64(u64::from(patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ q);
+    let unit = |v: u64| (v >> 11) as f64 / (1u64 << 53) as f64;
+    (unit(hsh), unit(splitmix64(hsh)))
+}
+
 /// A member's placed polygon: corners, corner count, normal, two-sidedness.
 type PlacedPolygon = ([DVec3; 4], usize, DVec3, bool);
 
@@ -360,12 +368,10 @@ impl Transport {
     ) -> Vec<f64> {
         use crate::cluster::is_cluster;
         let recv = cl.get(k);
-        let frames = self.cluster_frames(h, recv, t);
         // Targets: (point, normal, weight, object, face).
         let mut targets: Vec<(DVec3, DVec3, f64, (u32, u32))> = Vec::new();
         if is_cluster(l) {
             let c = cl.get(l);
-            let fl = self.cluster_frames(h, c, t);
             let weight: Vec<f64> = c
                 .members
                 .iter()
@@ -374,7 +380,8 @@ impl Transport {
                 .collect();
             for (j, w) in crate::cluster::quantile_picks(&weight, MEMBER_RAYS) {
                 let p = &self.patches[h.get(c.members[j]).patch as usize];
-                targets.push((fl[j].0, fl[j].1, w, (p.object, p.face)));
+                let (y, ny) = self.centroid_at(h, c.members[j], t);
+                targets.push((y, ny, w, (p.object, p.face)));
             }
         } else {
             let el = h.get(l);
@@ -391,21 +398,18 @@ impl Transport {
         let out = recv
             .members
             .iter()
-            .zip(&frames)
-            .map(|(&e, &(_, n))| {
+            .map(|&e| {
                 let el = h.get(e);
                 let rp = &self.patches[el.patch as usize];
                 if rp.rho.iter().all(|r| *r == 0.0) {
                     return 1.0;
                 }
                 let face = self.place(el.patch, t);
+                let n = face.normal;
                 let (mut seen, mut total) = (0.0, 0.0);
                 for (q, &(y, ny, w, ends)) in targets.iter().enumerate() {
-                    let hsh = splitmix64(
-                        u64::from(el.patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (q as u64 + 1),
-                    );
-                    let mut a = 0.1 + 0.8 * ((hsh >> 11) as f64 / (1u64 << 53) as f64);
-                    let mut b = 0.1 + 0.8 * ((splitmix64(hsh) >> 11) as f64 / (1u64 << 53) as f64);
+                    let (a, b) = face_jitter(el.patch, q as u64 + 1);
+                    let (mut a, mut b) = (0.1 + 0.8 * a, 0.1 + 0.8 * b);
                     if el.region.is_tri() && a + b > 1.0 {
                         (a, b) = (1.0 - a, 1.0 - b);
                     }
@@ -492,11 +496,7 @@ impl Transport {
                 let count = ((share / total * 8.0).round() as usize).max(1);
                 let face = self.place(el.patch, t);
                 for q in 0..count {
-                    let hsh = splitmix64(
-                        u64::from(el.patch).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ q as u64,
-                    );
-                    let mut a = (hsh >> 11) as f64 / (1u64 << 53) as f64;
-                    let mut b = (splitmix64(hsh) >> 11) as f64 / (1u64 << 53) as f64;
+                    let (mut a, mut b) = face_jitter(el.patch, q as u64);
                     if el.region.is_tri() && a + b > 1.0 {
                         (a, b) = (1.0 - a, 1.0 - b);
                     }
