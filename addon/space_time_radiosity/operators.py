@@ -249,7 +249,7 @@ class STHR_OT_bake(bpy.types.Operator):
         except Exception as exc:  # bake-back cleans up after itself; report and stop
             self.report({"ERROR"}, f"Space-Time Radiosity: writing the result failed: {exc}")
             return {"CANCELLED"}
-        summary["warnings"] = list(prepared.exported.warnings)
+        summary["warnings"] = list(prepared.exported.warnings) + report.solver_notes(summary["solver_stats"])
         context.scene.sthr.report = report.to_json(summary["warnings"])
         last_bake.clear()
         last_bake.update(summary)

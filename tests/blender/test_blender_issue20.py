@@ -172,6 +172,28 @@ def test_open_plane_lit_from_its_back(empty_scene):
     got = read_radiance(plane, 1).mean()
     centre = 0.5 * (200.0 / (4 * np.pi)) / np.pi
     assert 0.1 * centre < got <= centre * 1.01
+    # The bake shows the lit back (the front gets nothing), and the report says so.
+    assert any("object 'Plane' is lit only on the back" in w for w in operators.last_bake["warnings"])
+
+
+def test_plane_lit_on_both_sides_bakes_its_front(empty_scene):
+    """A panel lit on both sides (a lamp above its front, a brighter one under its back) bakes
+    its front's light, as Cycles' bake does (it looks along the normal), not the sum of both:
+    the same as the one-sided plane under the same lamps."""
+    scene = bpy.context.scene
+    scene.frame_start = scene.frame_end = 1
+    scene.world = None
+    v = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float32)
+    plane = mesh_object("Panel", v, np.array([4], np.uint32), np.array([0, 1, 2, 3], np.uint32))  # faces +z
+    plane.data.materials.append(diffuse_material("P", (0.5, 0.5, 0.5)))
+    lamp("Above", location=(0.0, 0.0, 1.0))
+    lamp("Below", location=(0.0, 0.0, -1.0), energy=800.0)
+    assert bpy.ops.sthr.bake() == {"FINISHED"}
+    two = read_radiance(plane, 1)
+    assert not any("lit only on the back" in w for w in operators.last_bake["warnings"])
+    scene.sthr.surfaces = "ONE_SIDED"
+    assert bpy.ops.sthr.bake() == {"FINISHED"}
+    np.testing.assert_allclose(two, read_radiance(plane, 1), rtol=1e-5)
 
 
 # ------------------------------------------------------------------------------------------------

@@ -63,13 +63,11 @@ def test_plane_under_the_world_bakes_to_rho_times_colour_times_strength(empty_sc
     want = RHO * np.array(COLOUR) * 2.0
     np.testing.assert_allclose(read_radiance(ob, 1), np.tile(want, (4, 1)), rtol=RTOL)
 
-    # Automatic surfaces make the open plane two-sided: both sides see the sky and the bake is
-    # the sum of what both reflect, 2ρL, which the export says.
+    # Automatic surfaces make the open plane two-sided: both sides see the sky, and the bake is
+    # the front's, ρL, as Cycles bakes it (not the sum of both sides).
     bpy.context.scene.sthr.surfaces = "AUTO"
-    prepared = operators._prepare(bpy.context)
-    assert any("two-sided surfaces ('Plane')" in w for w in prepared.exported.warnings), prepared.exported.warnings
     assert bpy.ops.sthr.bake() == {"FINISHED"}
-    np.testing.assert_allclose(read_radiance(ob, 1), np.tile(2.0 * want, (4, 1)), rtol=RTOL)
+    np.testing.assert_allclose(read_radiance(ob, 1), np.tile(want, (4, 1)), rtol=RTOL)
 
 
 def test_world_without_nodes_uses_its_colour(empty_scene):

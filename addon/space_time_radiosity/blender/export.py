@@ -742,7 +742,6 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
                 f"world '{world.name}' is not solved: every object is inside the closed '{room}', "
                 "which receives light on its inside only, so no light from the world reaches them"
             )
-    _warn_two_sided_under_world(out)
     return out
 
 
@@ -935,20 +934,6 @@ def _check_light_sources(scene: bpy.types.Scene, out: ExportedScene, world: _Wor
     else:
         out.warnings.append(
             f"the scene is lit only by the {world.label}, which is not baked ({world.reason}): the bake will be black"
-        )
-
-
-def _warn_two_sided_under_world(out: ExportedScene) -> None:
-    """A two-sided surface's bake is what both its sides reflect, and the world lights both
-    sides of an open surface: name them (at most five)."""
-    if not any(lt.kind == "WORLD" for lt in out.lights):
-        return
-    names = [m.name for m in out.meshes if m.two_sided and not m.is_light]
-    if names:
-        shown = ", ".join(f"'{n}'" for n in names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
-        out.warnings.append(
-            f"two-sided surfaces ({shown}) receive the world on both sides, and their bake is the sum of what"
-            " both sides reflect: set Surfaces to One-sided if only their front should show it"
         )
 
 

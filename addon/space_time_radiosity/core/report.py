@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import re
 
-__all__ = ["group", "to_json", "from_json"]
+__all__ = ["group", "to_json", "from_json", "solver_notes"]
 
 #: The first quoted name of a line, and the word before it when that says what it is.
 _SUBJECT = re.compile(r"(?:\b([a-z]+(?: light)?)s? )?'([^']*)'")
@@ -53,3 +53,14 @@ def from_json(text: str) -> list[tuple[str, list[str]]]:
         return [(str(s), [str(x) for x in ls]) for s, ls in data]
     except (ValueError, TypeError):
         return []
+
+
+def solver_notes(stats: dict) -> list[str]:
+    """Report lines for what the solve decided about the scene (its ``stats``): the two-sided
+    objects whose bake shows the back of their faces, because their front gets almost none of
+    their light."""
+    return [
+        f"object '{name}' is lit only on the back of its faces (normals pointing away from the light?): "
+        "the bake shows that side"
+        for name in stats.get("back_shown", [])
+    ]

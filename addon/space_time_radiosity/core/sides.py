@@ -3,8 +3,9 @@
 A Cycles render shades each side of an opaque surface with the light that reaches that side,
 and shows the side the camera looks at.  The solver's ``two_sided`` faces do the same: each face
 is two one-sided faces back to back, each lit by what reaches its side (nothing leaks through),
-and the baked value of a corner is the front's radiance plus what the back reflects — a surface
-lit on one side shows that side, one lit on both the sum (one value per corner cannot hold two).
+and a corner holds one value: the front's (the normals' side, as a Cycles bake looks along the
+normal), or the back's for an object whose front gets almost none of its light (normals pointing
+away from the light; the solver names it in ``stats["back_shown"]``).
 
 * ``TWO_SIDED``: every surface receives on both sides.
 * ``ONE_SIDED``: only the side the normals point to (what a Cycles *vertex bake* computes);

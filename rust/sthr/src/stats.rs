@@ -58,6 +58,10 @@ pub struct Stats {
     /// The radiance scale the threshold is relative to (W·sr⁻¹·m⁻²): ε·scale is the oracle's
     /// absolute tolerance. The largest over the frames of a frame-by-frame solve.
     pub radiance_scale: f64,
+    /// Two-sided objects whose bake shows the back of their faces: their front reflects
+    /// almost nothing of the light their back does (normals pointing away from the light;
+    /// see `output::shown_backs`).
+    pub back_shown: Vec<String>,
 }
 
 /// Peak resident set size of this process in MB (Linux), 0 elsewhere.

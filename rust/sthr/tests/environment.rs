@@ -46,8 +46,8 @@ fn close(got: f32, want: f64) -> bool {
 /// (a) A one-sided ρ = 0.5 square (4 × 4 quads) facing up under a sky of colour
 /// (0.8, 0.6, 0.4) × intensity 1.5: nothing occludes its hemisphere, so every ray of every
 /// estimate escapes, V̄ = 1 exactly, and every vertex has L = ρ·L_sky: only rounding is left
-/// (the tolerance of `close`). The same square two-sided gathers on both faces: its output (the
-/// front plus what the back reflects, `Object::two_sided`) is 2ρ·L_sky.
+/// (the tolerance of `close`). The same square two-sided gathers on both faces, and its output
+/// is its front's, as Cycles bakes it: ρ·L_sky again (its back, lit the same, is not added).
 #[test]
 fn open_plane_reflects_rho_times_sky() {
     let color = [0.8, 0.6, 0.4];
@@ -66,10 +66,14 @@ fn open_plane_reflects_rho_times_sky() {
         assert!(report.warnings.is_empty(), "{:?}", report.warnings);
         let sol = solve(&scene, &Settings::default(), &Progress::new()).expect("solve");
         assert!(sol.stats.shadow_rays > 0, "the sky's rays were not traced");
-        let sides = if two_sided { 2.0 } else { 1.0 };
+        assert!(
+            sol.stats.back_shown.is_empty(),
+            "{:?}",
+            sol.stats.back_shown
+        );
         let rad = sol.corner_radiance(0);
         for (k, got) in rad.iter().enumerate() {
-            let want = sides * 0.5 * color[k % 3] * 1.5;
+            let want = 0.5 * color[k % 3] * 1.5;
             assert!(
                 close(*got, want),
                 "two_sided {two_sided}, value {k}: {got} vs {want}"

@@ -267,6 +267,7 @@ fn degenerate_meshes() {
         .sum::<f64>()
         / 12.0;
     assert!(mean > 0.05, "two-sided floor must be lit: {mean}");
+    assert_eq!(sol.stats.back_shown, ["floor_flipped"]);
 }
 
 /// No lights, an all-black scene, a light inside a closed object: zeros, with no refinement.
@@ -1051,7 +1052,8 @@ fn a_scene_without_light_says_so() {
 }
 
 /// Two-sided faces are two one-sided faces back to back, each lit by what reaches its side (as
-/// Cycles shades an opaque surface). They were one "thin sheet" radiance: light leaked through
+/// Cycles shades an opaque surface); the bake shows the front, or the back of an object lit
+/// only from behind. They were one "thin sheet" radiance: light leaked through
 /// them (a table top lit from above lit the floor beneath it with its own radiance), and a
 /// sheet reflected on both sides what it received on one (energy × 2ρ).
 #[test]
@@ -1123,9 +1125,32 @@ fn two_sided_faces_do_not_leak_or_create_energy() {
         run(&under, &Settings::default()),
         run(&above, &Settings::default()),
     );
+    assert_eq!(u.stats.back_shown, ["table"]);
+    assert!(v.stats.back_shown.is_empty());
     let (u, v) = (u.corner_radiance(0), v.corner_radiance(0));
     for (x, y) in u.iter().zip(v) {
         assert!((x - y).abs() <= 1e-5 * y.abs().max(1.0), "{x} vs {y}");
+    }
+    // Lit on both sides (a lamp above and one below, four times as strong): the bake is its
+    // front's light, as Cycles bakes it (along the normal), not the sum of both sides — the
+    // one-sided top under the same lamps, whose back light goes nowhere the front sees. Read
+    // by final gather, each corner's value is its point's direct light whatever the refinement
+    // (the threshold is relative to the brightest radiance, which the lamp below raises).
+    let mut both = above.clone();
+    both.objects[0].two_sided = true;
+    let mut below = light(0.0);
+    below.intensity = vec![40.0];
+    both.add_light(below);
+    let mut front_only = both.clone();
+    front_only.objects[0].two_sided = false;
+    let gather = Settings {
+        final_gather: true,
+        ..Settings::default()
+    };
+    let (a, b) = (run(&both, &gather), run(&front_only, &gather));
+    assert!(a.stats.back_shown.is_empty());
+    for (x, y) in a.corner_radiance(0).iter().zip(b.corner_radiance(0)) {
+        assert!((x - y).abs() <= 1e-6 * y.abs().max(1.0), "{x} vs {y}");
     }
     // (b) A closed room (ρ = 0.9, emitting walls) split by a two-sided partition of ρ = 0.9:
     // the emitted power is absorbed (the closed-scene balance, notes/theory.md §1.7), to the

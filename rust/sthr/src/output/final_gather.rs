@@ -2,7 +2,7 @@
 //! of its leaf, its ancestors and the clusters holding it re-read at the point, and the batch
 //! sampling built on it.
 
-use super::{emission_at, Part, Solution, Source};
+use super::{Part, Solution, Source};
 use crate::hierarchy::{ElemId, Rgb};
 use rayon::prelude::*;
 
@@ -308,19 +308,7 @@ impl Solution {
             let vals: Option<Vec<&[[f64; 3]]>> =
                 values.map(|v| group.iter().map(|&j| v[frames[j]].as_slice()).collect());
             let vals = vals.as_deref();
-            let mut b = gathered_on(part, patch, uv, &times, vals);
-            if let Some(&back) = self.back_of.get(&patch) {
-                // A two-sided face: what its back reflects (see Solution::leaf_value).
-                let (h, tr) = (&part.hierarchy, &part.transport);
-                let bv = gathered_on(part, back, uv, &times, vals);
-                for ((v, bv), &t) in b.iter_mut().zip(bv).zip(&times) {
-                    let leaf = h.leaf_at(h.roots[back as usize], uv, t, tr.clock.duration);
-                    let be = emission_at(h, tr, leaf, t);
-                    for ch in 0..3 {
-                        v[ch] += bv[ch] - be[ch];
-                    }
-                }
-            }
+            let b = gathered_on(part, patch, uv, &times, vals);
             for (&j, v) in group.iter().zip(b) {
                 out[j] = v;
             }

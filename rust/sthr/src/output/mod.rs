@@ -75,18 +75,55 @@ pub struct Solution {
     patch_of: Vec<Vec<u32>>,
     /// Duplicated faces: for each corner, the twin's corner at the same place.
     aliases: std::collections::HashMap<(usize, usize), [u8; 4]>,
-    /// Back patch of a two-sided face (by front patch index): its radiance minus its emission,
-    /// the light the back reflects, is added to the front's (see [`Solution::radiance_at`]).
-    back_of: std::collections::HashMap<u32, u32>,
+    /// The patches of two-sided faces (both sides); a corner's gather is shared only between
+    /// faces of the same sidedness.
+    sided: std::collections::HashSet<u32>,
     /// Statistics of the solve.
     pub stats: Stats,
 }
 
-/// Emitted radiance Lₑ of an element at time t.
-fn emission_at(h: &Hierarchy, tr: &Transport, e: crate::hierarchy::ElemId, t: f64) -> [f64; 3] {
-    let el = h.get(e);
-    let s = tr.clock.s(el.interval, t);
-    [0, 1, 2].map(|ch| crate::basis::eval(&el.emission[ch], h.order, s))
+/// What the back of a two-sided face may reflect, at most, while its front is still shown:
+/// [`shown_backs`].
+const BACK_SHOWN_BELOW: f64 = 0.01;
+
+/// The objects whose bake shows the back of their two-sided faces.
+///
+/// A two-sided face is two one-sided patches back to back, each lit by what reaches its side,
+/// as Cycles shades an opaque surface; a corner holds one value. It shows the front (the side
+/// the normal points to), as Cycles' bake does (the bake looks along the normal), so a panel
+/// lit on both sides shows its front's light, not the sum. An object whose front reflects
+/// at most [`BACK_SHOWN_BELOW`] of what its back reflects (Σ over its faces of A·(B̄ − L̄ₑ),
+/// time means, all channels, all parts) is lit from behind — its normals point away from
+/// the light, as imported meshes' often do — and shows its back instead, which is what a
+/// render of its lit side shows. Decided per object, not per face, so that a face in a
+/// contact shadow on an open floor whose back sees the world keeps its front.
+fn shown_backs(
+    parts: &[Part],
+    back_of: &std::collections::HashMap<u32, u32>,
+    objects: usize,
+) -> Vec<usize> {
+    // In patch order, so the sums do not depend on the map's order.
+    let mut pairs: Vec<(u32, u32)> = back_of.iter().map(|(&f, &b)| (f, b)).collect();
+    pairs.sort_unstable();
+    let mut reflected = vec![[0.0f64; 2]; objects];
+    for part in parts {
+        let (h, tr) = (&part.hierarchy, &part.transport);
+        let of = |p: u32| {
+            let e = h.get(h.roots[p as usize]);
+            e.area * (0..3).map(|ch| e.b[ch][0] - e.emission[ch][0]).sum::<f64>()
+        };
+        for &(front, back) in &pairs {
+            let o = tr.patches[front as usize].object as usize;
+            reflected[o][0] += of(front);
+            reflected[o][1] += of(back);
+        }
+    }
+    (0..objects)
+        .filter(|&o| {
+            let [f, b] = reflected[o];
+            b > 0.0 && f <= BACK_SHOWN_BELOW * b
+        })
+        .collect()
 }
 
 const TRI_CORNERS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
@@ -111,6 +148,16 @@ impl Solution {
                 }
             }
         }
+        let sided = back_of.iter().flat_map(|(&f, &b)| [f, b]).collect();
+        let mut stats = stats;
+        for o in shown_backs(&parts, &back_of, scene.objects.len()) {
+            for slot in &mut patch_of[o] {
+                if let Some(&back) = back_of.get(slot) {
+                    *slot = back;
+                }
+            }
+            stats.back_shown.push(scene.objects[o].name.clone());
+        }
         // A duplicated face was skipped by the solve; it shows its twin's radiance.
         let mut aliases = std::collections::HashMap::new();
         for d in scene
@@ -130,7 +177,7 @@ impl Solution {
             parts,
             patch_of,
             aliases,
-            back_of,
+            sided,
             stats,
         };
         sol.reconstruct(scene, smoothing_angle);
@@ -168,23 +215,12 @@ impl Solution {
         Some((patch, out))
     }
 
-    /// Radiance of the leaf of `patch` under `uv` at time t, plus, for the front of a
-    /// two-sided face, what its back reflects there (the back's radiance minus its emission):
-    /// a surface lit on one side shows that side's radiance, one lit on both the sum of the
-    /// light they reflect (one value per corner cannot hold two). Also returns the leaf's area.
+    /// Radiance of the leaf of `patch` under `uv` at time t (the shown side of a two-sided
+    /// face, see [`shown_backs`]), and the leaf's area.
     fn leaf_value(&self, part: &Part, patch: u32, uv: [f64; 2], t: f64) -> ([f64; 3], f64) {
         let (h, tr) = (&part.hierarchy, &part.transport);
-        let d = tr.clock.duration;
-        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, d);
-        let mut v = tr.eval(h, leaf, t);
-        if let Some(&back) = self.back_of.get(&patch) {
-            let b = h.leaf_at(h.roots[back as usize], uv, t, d);
-            let (bv, be) = (tr.eval(h, b, t), emission_at(h, tr, b, t));
-            for ch in 0..3 {
-                v[ch] += bv[ch] - be[ch];
-            }
-        }
-        (v, h.get(leaf).area)
+        let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
+        (tr.eval(h, leaf, t), h.get(leaf).area)
     }
 
     fn part_for(&self, frame: usize) -> &Part {
@@ -219,16 +255,7 @@ impl Solution {
             return None;
         }
         let h = &self.parts[0].hierarchy;
-        let mut b = h.get(h.roots[patch as usize]).b;
-        if let Some(&back) = self.back_of.get(&patch) {
-            let e = h.get(h.roots[back as usize]);
-            for ch in 0..3 {
-                for i in 0..h.order {
-                    b[ch][i] += e.b[ch][i] - e.emission[ch][i];
-                }
-            }
-        }
-        Some(b)
+        Some(h.get(h.roots[patch as usize]).b)
     }
 
     /// One-sided limits (left, right) of the radiance at face parameters `uv` of (object, face)
@@ -264,21 +291,7 @@ impl Solution {
             let left = h.leaf_at(root, uv, t - 1e-9 * d, d);
             (eval_at(left, t), eval_at(right, t))
         };
-        let (mut left, mut right) = side(patch);
-        if let Some(&back) = self.back_of.get(&patch) {
-            // What the back of a two-sided face reflects (see Solution::leaf_value).
-            let (bl, br) = side(back);
-            let root = h.roots[back as usize];
-            let (el, er) = (
-                emission_at(h, tr, h.leaf_at(root, uv, t - 1e-9 * d, d), t),
-                emission_at(h, tr, h.leaf_at(root, uv, t, d), t),
-            );
-            for ch in 0..3 {
-                left[ch] += bl[ch] - el[ch];
-                right[ch] += br[ch] - er[ch];
-            }
-        }
-        Some((left, right))
+        Some(side(patch))
     }
 
     /// Area-weighted mean over all leaves of (radiance, emission) at frame index `frame`:

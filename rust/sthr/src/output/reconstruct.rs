@@ -73,7 +73,7 @@ impl Solution {
                     && normals[fa].dot(normals[fb]) >= 1.0 - 1e-9
                     && obj.reflectance[fa] == obj.reflectance[fb]
                     && obj.emission[fa] == obj.emission[fb]
-                    && self.back_of.contains_key(&pa) == self.back_of.contains_key(&pb)
+                    && self.sided.contains(&pa) == self.sided.contains(&pb)
             };
             let first: Vec<usize> = (0..slots.len())
                 .map(|s| {
