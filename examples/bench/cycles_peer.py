@@ -103,7 +103,7 @@ def lum(x: np.ndarray) -> np.ndarray:
 
 
 def grid_errors(a: np.ndarray, r: np.ndarray, w: np.ndarray) -> dict:
-    """The same measures as `sthr bench` (rust/sthr-cli/src/bench.rs, grid_errors)."""
+    """The same measures as `sthr bench` (rust/sthr-cli/src/bench/metrics.rs, grid_errors)."""
     keep = w > 0
     x, y, w = lum(a)[:, keep], lum(r)[:, keep], w[keep]
     l1 = (w * np.abs(x - y)).sum(1) / np.maximum((w * np.abs(y)).sum(1), 1e-300)
