@@ -12,6 +12,7 @@
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
+mod duplicates;
 mod validate;
 
 /// Version of the JSON scene format written and read by this library.

@@ -1,5 +1,6 @@
 //! ROBOTS: the SPOTS room and its four sweeping spotlights with about 30 000 polygons of
-//! articulated walking robots and static clutter.
+//! articulated walking robots and static clutter. Over 600 lines because of its tests (200
+//! lines: counts, validity, SPOTS's room and lights, the walk clear of the room and clutter).
 
 use super::shapes::{about, mul, rot_x, rot_z, MeshBuilder, Sides};
 use crate::scene::{translation, Matrix4, Scene, IDENTITY};

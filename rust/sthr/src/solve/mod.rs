@@ -1,6 +1,10 @@
 //! The refine–gather–push-pull loop (seed §3.5), the frame-by-frame baseline, and the entry
 //! point [`solve`].
 //!
+//! Over 600 lines because the solver's state (`Solver`), the entry point and the loop's order of
+//! phases are one sequence read together (with an 80-line test); linking, refinement, gathering
+//! and the verdicts are in the submodules.
+//!
 //! 1. Build one root element per input face over the whole animation and link every pair of
 //!    faces that can see each other, and every light to every face.
 //! 2. Refine: the oracle judges every link; refined links are replaced by links between

@@ -1,6 +1,6 @@
-//! Visibility between two points at a time t: the [`Visibility`] trait and its BVH backend. (This
-//! file is 600 lines with its tests, 300 of them: they exercise the backend, the BVH and the
-//! shaft together.)
+//! Visibility between two points at a time t: the [`Visibility`] trait and its BVH backend.
+//! Over 600 lines because of its tests (300 of them), which exercise the backend, the BVH and
+//! the shaft together.
 //!
 //! Each object gets one BVH over its triangles (quads split in two) built once in object space.
 //! A shadow segment at time t is tested against an object by carrying it into object space with

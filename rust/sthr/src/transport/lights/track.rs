@@ -1,0 +1,336 @@
+//! Light tracks (DESIGN.md §4, seed §3.1): a point, spot, sun or environment light's colour,
+//! intensity, position and direction per frame, its state at any t (linear between frames),
+//! its unoccluded gathered value at a point, and the conservative test that a polygon gets
+//! nothing from it.
+
+use crate::scene::LightKind;
+use glam::DVec3;
+
+/// A light with its tracks, evaluated at any t by linear interpolation between frames.
+#[derive(Debug, Clone)]
+pub struct LightTrack {
+    pub(super) kind: LightKind,
+    pub(super) position: Vec<DVec3>,
+    pub(super) direction: Vec<DVec3>,
+    /// colour × intensity per frame.
+    rgb: Vec<[f64; 3]>,
+    cone_cos: f64,
+    smooth: f64,
+    /// Radius of a point or spot light's sphere (0: a point): soft shadows
+    /// ([`Transport::sphere_fraction`]).
+    pub(super) radius: f64,
+    /// True when nothing about the light changes over time.
+    pub constant: bool,
+    /// True when the light never emits.
+    pub dark: bool,
+}
+
+pub(super) fn lerp_track<T: Copy>(
+    v: &[T],
+    t: f64,
+    fps: f64,
+    f: impl Fn(T, T, f64) -> T,
+) -> Option<T> {
+    match v.len() {
+        0 => None,
+        1 => Some(v[0]),
+        n => {
+            let u = (t * fps).max(0.0);
+            let i = (u.floor() as usize).min(n - 2);
+            let s = (u - i as f64).min(1.0);
+            Some(f(v[i], v[i + 1], s))
+        }
+    }
+}
+
+/// The frame segment (i, s) of a track of n ≥ 2 values at time t: between frames i and i + 1
+/// at fraction s, and past the last frame along the last segment (s > 1).
+fn segment(n: usize, t: f64, fps: f64) -> (usize, f64) {
+    let u = (t * fps).max(0.0);
+    let i = (u.floor() as usize).min(n - 2);
+    (i, u - i as f64)
+}
+
+/// A strength track at time t: linear between frames, and past the last frame along its last
+/// segment, never below 0 (per component). The clip's last interval [T − 1/fps, T) holds no
+/// frame; a track held flat there put a kink into every fit over it, so a linear ramp was no
+/// longer one polynomial over the clip. (Positions and directions stay clamped.)
+pub(super) fn strength_track<const N: usize>(v: &[[f64; N]], t: f64, fps: f64) -> Option<[f64; N]> {
+    if v.len() < 2 {
+        return v.first().copied();
+    }
+    let (i, s) = segment(v.len(), t, fps);
+    Some(std::array::from_fn(|k| {
+        (v[i][k] + s * (v[i + 1][k] - v[i][k])).max(0.0)
+    }))
+}
+
+/// [`strength_track`] of a scalar track.
+pub(in crate::transport) fn strength_scalar(v: &[f64], t: f64, fps: f64) -> Option<f64> {
+    if v.len() < 2 {
+        return v.first().copied();
+    }
+    let (i, s) = segment(v.len(), t, fps);
+    Some((v[i] + s * (v[i + 1] - v[i])).max(0.0))
+}
+
+impl LightTrack {
+    pub(in crate::transport) fn new(l: &crate::scene::Light) -> Self {
+        let n = l.color.len().max(l.intensity.len());
+        let rgb: Vec<[f64; 3]> = (0..n)
+            .map(|i| {
+                let c = crate::scene::track(&l.color, i).unwrap_or([1.0; 3]);
+                let s = crate::scene::track(&l.intensity, i).unwrap_or(0.0);
+                [c[0] * s, c[1] * s, c[2] * s]
+            })
+            .collect();
+        let dir: Vec<DVec3> = l
+            .direction
+            .iter()
+            .map(|d| DVec3::from_array(*d).normalize())
+            .collect();
+        let pos: Vec<DVec3> = l.position.iter().map(|p| DVec3::from_array(*p)).collect();
+        let all_same = |v: &[DVec3]| v.windows(2).all(|w| w[0] == w[1]);
+        let (cone_cos, smooth) = match l.kind {
+            LightKind::Spot { cone_angle, blend } => {
+                let c = (cone_angle / 2.0).cos();
+                (c, (1.0 - c) * blend)
+            }
+            _ => (-1.0, 0.0),
+        };
+        LightTrack {
+            kind: l.kind,
+            constant: all_same(&pos) && all_same(&dir) && rgb.windows(2).all(|w| w[0] == w[1]),
+            dark: rgb.iter().all(|c| c.iter().all(|v| *v <= 0.0)),
+            position: pos,
+            direction: dir,
+            rgb,
+            cone_cos,
+            smooth,
+            radius: match l.kind {
+                LightKind::Point | LightKind::Spot { .. } => l.radius,
+                _ => 0.0,
+            },
+        }
+    }
+
+    /// The light's colour × intensity, position and direction at time t (linear between
+    /// frames; the direction renormalised), computed once per time node and shared by all the
+    /// receiver points evaluated at that time. `None` without a colour track; a track the
+    /// light's kind does not use may be absent.
+    pub(super) fn state(&self, t: f64, fps: f64) -> Option<LightState> {
+        let rgb = strength_track(&self.rgb, t, fps)?;
+        let position = match self.kind {
+            LightKind::Sun | LightKind::Environment => None,
+            _ => lerp_track(&self.position, t, fps, |a, b, s| a.lerp(b, s)),
+        };
+        let direction = match self.kind {
+            LightKind::Point | LightKind::Environment => None,
+            _ => lerp_track(&self.direction, t, fps, |a, b, s| a.lerp(b, s).normalize()),
+        };
+        Some(LightState {
+            rgb,
+            position,
+            direction,
+        })
+    }
+
+    /// A proxy of the light's emitted power at time t (channel mean), for the brightness
+    /// profile of [`Transport::emitted_power_at`]: 4π·I for a point or spot light,
+    /// E_sun·`sun_area` for a sun, and π·L·4·`sun_area` for an environment (a convex scene of
+    /// area A = 4·`sun_area` under a sky of radiance L receives E = πL everywhere, π·L·A).
+    #[must_use]
+    pub fn power_at(&self, t: f64, fps: f64, sun_area: f64) -> f64 {
+        let Some(st) = self.state(t, fps) else {
+            return 0.0;
+        };
+        let mean = (st.rgb[0] + st.rgb[1] + st.rgb[2]) / 3.0;
+        match self.kind {
+            LightKind::Sun => mean * sun_area,
+            LightKind::Environment => mean * std::f64::consts::PI * 4.0 * sun_area,
+            _ => mean * 4.0 * std::f64::consts::PI,
+        }
+    }
+
+    /// Irradiance over π (the radiosity-kernel "gathered" value, per channel) at x with normal n,
+    /// without visibility, and the point a shadow ray must reach, for the light in state `st`.
+    ///
+    /// Point: E = I cosθ / r²; spot: the same times Blender's cone mask
+    /// smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)); sun: E = E_sun·cosθ;
+    /// environment: E = πL, the unoccluded hemisphere, with the ray to the zenith x + n·far
+    /// (its visibility is not one ray but [`Transport::sky_fraction`]'s estimate, taken by
+    /// [`Transport::light_with`]).
+    pub(super) fn gathered_from(
+        &self,
+        st: &LightState,
+        x: DVec3,
+        n: DVec3,
+        far: f64,
+    ) -> Option<([f64; 3], DVec3)> {
+        let rgb = st.rgb;
+        let (factor, target) = match self.kind {
+            LightKind::Sun => {
+                let d = st.direction?;
+                let c = n.dot(-d);
+                if c <= 0.0 {
+                    return None;
+                }
+                (c, x - d * far)
+            }
+            LightKind::Point | LightKind::Spot { .. } => {
+                let p = st.position?;
+                let d = p - x;
+                let r2 = d.length_squared();
+                if r2 <= 0.0 {
+                    return None;
+                }
+                let r = r2.sqrt();
+                let c = n.dot(d) / r;
+                if c <= 0.0 {
+                    return None;
+                }
+                let mut f = c / r2;
+                if let LightKind::Spot { .. } = self.kind {
+                    let dir = st.direction?;
+                    let ca = dir.dot(-d / r);
+                    if ca <= self.cone_cos {
+                        return None;
+                    }
+                    if self.smooth > 0.0 {
+                        let u = ((ca - self.cone_cos) / self.smooth).min(1.0);
+                        f *= u * u * (3.0 - 2.0 * u);
+                    }
+                }
+                (f, p)
+            }
+            LightKind::Environment => return Some((rgb, x + n * far)),
+        };
+        let k = factor / std::f64::consts::PI;
+        Some(([rgb[0] * k, rgb[1] * k, rgb[2] * k], target))
+    }
+
+    /// Whether the light in state `st` certainly reaches no point of the convex polygon `poly`
+    /// (normal `n`), so that [`Self::gathered_from`] would return `None` at each of them:
+    /// a one-sided receiver whose plane has the point or spot light (or faces away from the
+    /// sun) strictly behind it, n·(p − x) < 0 for every x of the plane, or a polygon outside
+    /// the spot's cone with the margin of its bounding sphere (centre c, radius R): the angle
+    /// between the spot's axis and c − p, less asin(R / |c − p|), exceeds the cone's half
+    /// angle. Both tests leave a margin of 1e-9, so a point they skip is one the full
+    /// evaluation would give zero. An environment reaches every receiver (never skipped).
+    pub(super) fn misses(
+        &self,
+        st: &LightState,
+        poly: &[DVec3],
+        n: DVec3,
+        two_sided: bool,
+    ) -> bool {
+        let Some(&first) = poly.first() else {
+            return true;
+        };
+        match self.kind {
+            LightKind::Environment => false,
+            LightKind::Sun => !two_sided && st.direction.is_some_and(|d| n.dot(-d) < -1e-9),
+            LightKind::Point | LightKind::Spot { .. } => {
+                let Some(p) = st.position else {
+                    return true;
+                };
+                if !two_sided && n.dot(p - first) < -1e-9 * (p - first).length() {
+                    return true;
+                }
+                let (LightKind::Spot { .. }, Some(dir)) = (self.kind, st.direction) else {
+                    return false;
+                };
+                let c = poly.iter().copied().sum::<DVec3>() / poly.len() as f64;
+                let radius = poly.iter().map(|q| (*q - c).length()).fold(0.0, f64::max);
+                let to_c = c - p;
+                let dist = to_c.length();
+                if dist <= radius * (1.0 + 1e-9) || dist == 0.0 {
+                    return false;
+                }
+                let axis_angle = (dir.dot(to_c) / dist).clamp(-1.0, 1.0).acos();
+                let half = self.cone_cos.clamp(-1.0, 1.0).acos();
+                axis_angle - (radius / dist).asin() > half + 1e-9
+            }
+        }
+    }
+}
+
+/// A light at one time ([`LightTrack::state`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct LightState {
+    pub(super) rgb: [f64; 3],
+    pub(super) position: Option<DVec3>,
+    direction: Option<DVec3>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Light;
+
+    /// `LightTrack::misses` is conservative: wherever it skips a polygon, every point of the
+    /// polygon (corners and a 7 × 7 grid of it) gets nothing from the full evaluation, for
+    /// spot, point and sun lights over random quads; and it does skip a good share of them (the
+    /// test would pass vacuously otherwise).
+    #[test]
+    fn skipped_polygons_receive_nothing() {
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut rnd = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let kinds = [
+            LightKind::Spot {
+                cone_angle: 40f64.to_radians(),
+                blend: 0.3,
+            },
+            LightKind::Point,
+            LightKind::Sun,
+        ];
+        for kind in kinds {
+            let light = Light {
+                name: "l".into(),
+                radius: 0.0,
+                kind,
+                position: vec![[0.0, 0.0, 3.0], [1.0, 0.0, 3.0]],
+                direction: vec![[0.0, 0.0, -1.0], [0.6, 0.0, -0.8]],
+                color: vec![[1.0; 3]],
+                intensity: vec![5.0],
+            };
+            let track = LightTrack::new(&light);
+            let (mut skipped, mut total) = (0, 0);
+            for _ in 0..2000 {
+                let t = rnd();
+                let st = track.state(t, 1.0).expect("colour track");
+                let c = DVec3::new(8.0 * rnd() - 4.0, 8.0 * rnd() - 4.0, 4.0 * rnd() - 1.0);
+                let (a, b) = (
+                    DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5),
+                    DVec3::new(rnd() - 0.5, rnd() - 0.5, rnd() - 0.5),
+                );
+                let n = a.cross(b).normalize();
+                let poly = [c, c + a, c + a + b, c + b];
+                let two_sided = rnd() < 0.2;
+                total += 1;
+                if !track.misses(&st, &poly, n, two_sided) {
+                    continue;
+                }
+                skipped += 1;
+                for i in 0..=6 {
+                    for j in 0..=6 {
+                        let x = c + a * (f64::from(i) / 6.0) + b * (f64::from(j) / 6.0);
+                        assert!(track.gathered_from(&st, x, n, 100.0).is_none());
+                        if two_sided {
+                            assert!(track.gathered_from(&st, x, -n, 100.0).is_none());
+                        }
+                    }
+                }
+            }
+            assert!(
+                skipped * 5 > total,
+                "{kind:?}: {skipped} of {total} skipped"
+            );
+        }
+    }
+}
