@@ -39,22 +39,9 @@ QUALITY = "DEFAULT"
 #: Rows that miss the tolerance today, with what was measured (examples/blender/parity.py --spp 1024,
 #: add-on at DEFAULT).
 KNOWN_MISSES: dict[str, str] = {
-    "add_shader": (
-        "Panel ratio 1.138 (7.404 against Cycles' 6.505): its reflected part is what both its sides "
-        "reflect (1.00; Cycles' front side 0.105), also under Surfaces: One-sided; emission alone "
-        "(Diffuse ρ = 0) is exact; the room is within (1.010)"
-    ),
-    "area_room": (
-        "Room ratio 0.935 (1.172 against Cycles' 1.253), tolerance 0.053; 1.014 at PRODUCTION: the "
-        "DEFAULT threshold in a closed room lit by an area light; the rug is within (1.035)"
-    ),
     "principled": (
-        "Room ratio 0.889 (1.073 against Cycles' 1.206), tolerance 0.053; 0.964 at PRODUCTION, where "
-        "the same room in Diffuse BSDF (area_room) is 1.014; the rug is within (1.004)"
-    ),
-    "keyframed": (
-        "as add_shader, the Panel: ratio 1.139 at frame 1, 1.106 at frame 9; the room 1.068 at frame 1 "
-        "(the first frame of the range; 1.010 in the static row), 1.006 at frame 9"
+        "Room ratio 0.940 (1.134 against Cycles' 1.206), rug 0.940 (1.773 against 1.887), tolerance "
+        "0.053; the same room in Diffuse BSDF (area_room) is 0.990 and 0.968"
     ),
 }
 
