@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import bpy
@@ -45,11 +45,11 @@ from ..core.scene import ExportedLight, ExportedMesh, ExportedScene, ExportError
 from ..core import sides
 from ..core.settings import BakeSettings
 from . import bake_back, compat, materials
+from .environment import check_light_sources, read_world
+from .lights import area_light_emitter, light_colour, light_detail_warnings, light_direction
 
 __all__ = ["SceneObjects", "export_scene", "participating_objects", "select_objects"]
 
-#: Segments of the polygon that stands in for a disk or ellipse area light.
-DISK_SEGMENTS = 32
 #: Object types exported through their evaluated mesh: they occlude and reflect, but a
 #: per-corner colour bake cannot be stored on them.
 CONVERTED_TYPES = {"CURVE": "curve", "FONT": "text", "SURFACE": "surface", "META": "metaball"}
@@ -241,31 +241,6 @@ def _export_mesh(
         # Which sides receive and emit is decided for the whole scene (core.sides).
     )
     return mesh, mats
-
-
-# ------------------------------------------------------------------------------------------------
-# Lights
-# ------------------------------------------------------------------------------------------------
-
-
-def _light_tint(light: bpy.types.Light) -> np.ndarray:
-    return units.light_tint(light.color[:3], compat.light_exposure(light), compat.light_temperature_color(light))
-
-
-def _area_light_geometry(light: bpy.types.AreaLight) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Local-space emitter polygon of an area light, facing −Z (Blender's emission side)."""
-    sx = 0.5 * light.size
-    sy = 0.5 * (light.size_y if light.shape in {"RECTANGLE", "ELLIPSE"} else light.size)
-    if light.shape in {"SQUARE", "RECTANGLE"}:
-        verts = np.array([[-sx, -sy, 0.0], [sx, -sy, 0.0], [sx, sy, 0.0], [-sx, sy, 0.0]])
-        # Clockwise seen from +Z, so that the face normal is −Z.
-        return verts, np.array([4], np.uint32), np.array([0, 3, 2, 1], np.uint32)
-    a = np.linspace(0.0, 2.0 * math.pi, DISK_SEGMENTS, endpoint=False)
-    ring = np.stack([sx * np.cos(a), sy * np.sin(a), np.zeros_like(a)], axis=1)
-    verts = np.vstack([np.zeros((1, 3)), ring])
-    i = np.arange(DISK_SEGMENTS)
-    tris = np.stack([np.zeros_like(i), (i + 1) % DISK_SEGMENTS + 1, i + 1], axis=1)
-    return verts, np.full(DISK_SEGMENTS, 3, np.uint32), tris.ravel().astype(np.uint32)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -512,35 +487,6 @@ def _ray_visibility_warnings(obs: Iterable[bpy.types.Object]) -> list[str]:
     return out
 
 
-def _light_detail_warnings(lob: bpy.types.Object) -> list[str]:
-    """What of a light the solver does not follow (spot blend, size and shape of area lights,
-    disks and ellipses are followed)."""
-    light = lob.data
-    out = []
-    if light.type in {"POINT", "SPOT"} and light.shadow_soft_size > 0.0 and getattr(light, "use_soft_falloff", False):
-        out.append(
-            f"light '{lob.name}': its soft falloff is not followed: the bake treats it as a uniformly emitting "
-            f"sphere of radius {light.shadow_soft_size:g} m (soft shadows followed; the two differ only close to it)"
-        )
-    if light.type == "SUN" and light.angle > 0.0:
-        out.append(
-            f"sun '{lob.name}': angle {math.degrees(light.angle):.3g}° is ignored: treated as parallel light "
-            "(hard shadows)"
-        )
-    if light.type == "AREA" and getattr(light, "spread", math.pi) < math.pi - 1e-6:
-        out.append(
-            f"area light '{lob.name}': spread {math.degrees(light.spread):.3g}° is ignored: it emits over the "
-            "whole hemisphere (spread 180°)"
-        )
-    if not compat.light_casts_shadow(light):
-        out.append(f"light '{lob.name}' casts no shadows in Blender (Cast Shadow off), but is shadowed in the bake")
-    if compat.light_linked(lob):
-        out.append(
-            f"light '{lob.name}': light and shadow linking are ignored: it lights and is blocked by everything"
-        )
-    return out
-
-
 def export_scene(context: bpy.types.Context, settings: BakeSettings) -> ExportedScene:
     """Export the participating objects of ``context.scene`` over the settings' frame range.
 
@@ -610,7 +556,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
     own_geometry = {ob.name for ob in sel.converted + sel.unrepresentable}
     instances = _Instances(sel.instancers, own_geometry, n, settings.frame_start)
     deform = _DeformCheck(exported_obs, pose_frame)
-    world_light = _world_light(scene)
+    world_light = read_world(scene)
     world_colour = np.zeros((n, 3))
     world_strength = np.zeros(n)
     frame0, subframe0 = scene.frame_current, scene.frame_subframe
@@ -622,7 +568,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
             world[k] = buf.reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major → row-major
             for j, lob in enumerate(lights_ob):
                 light_power[k, j] = lob.data.energy
-                light_tint[k, j] = _light_tint(lob.data)
+                light_tint[k, j] = light_colour(lob.data)
             tracker.sample(k)
             frame_graph = context.evaluated_depsgraph_get()
             instances.sample(k, frame_graph, out.warnings)
@@ -686,9 +632,9 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
         m = world[:, slot_of[lob.name]]
         position = m[:, :3, 3].copy()
         power, tint = light_power[:, j], light_tint[:, j]
-        out.warnings.extend(_light_detail_warnings(lob))
+        out.warnings.extend(light_detail_warnings(lob))
         if light.type in {"SPOT", "SUN"}:
-            direction = _light_direction(lob.name, m, settings.frame_start)
+            direction = light_direction(lob.name, m, settings.frame_start)
         else:
             direction = np.zeros((n, 3))  # a point light has no direction
         if light.type in {"POINT", "SPOT"}:
@@ -712,7 +658,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
                 )
             )
         elif light.type == "AREA":
-            out.meshes.append(_area_light_emitter(lob, m, power, tint))
+            out.meshes.append(area_light_emitter(lob, m, power, tint))
         else:
             out.warnings.append(f"light '{lob.name}' of type {light.type} is not supported and was skipped")
 
@@ -723,7 +669,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
         out.lights.append(
             ExportedLight(world_light.name, "WORLD", np.zeros((n, 3)), np.zeros((n, 3)), world_colour, world_strength)
         )
-    _check_light_sources(scene, out, world_light)
+    check_light_sources(scene, out, world_light)
     light_points = [lt.position[0] for lt in out.lights if lt.kind not in {"SUN", "WORLD"}]
     light_points += [_centre(m) for m in out.meshes if m.is_light]
     suns = any(lt.kind == "SUN" for lt in out.lights)
@@ -748,222 +694,3 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
 def _centre(m: ExportedMesh) -> np.ndarray:
     w = m.world_from_object[0]
     return w[:3, :3] @ np.asarray(m.vertices, dtype=np.float64).mean(axis=0) + w[:3, 3]
-
-
-def _light_direction(name: str, world: np.ndarray, frame_start: int) -> np.ndarray:
-    """(N, 3) unit direction a spot or sun light points along: its local −Z axis.  Scaled to
-    zero along Z, the axis is taken from X × Y (the orientation is still defined); scaled to
-    zero along two axes it is not, and that frame is refused."""
-    axis = -world[:, :3, 2]
-    norm = np.linalg.norm(axis, axis=1)
-    flat = ~(norm > 0.0)
-    if flat.any():
-        alt = -np.cross(world[:, :3, 0], world[:, :3, 1])
-        axis = np.where(flat[:, None], alt, axis)
-        norm = np.linalg.norm(axis, axis=1)
-    bad = ~(norm > 0.0) | ~np.isfinite(norm)
-    if bad.any():
-        frame = frame_start + int(np.flatnonzero(bad)[0])
-        raise ExportError(f"light '{name}' is scaled to zero at frame {frame}: the direction it points to is undefined")
-    return axis / norm[:, None]
-
-
-@dataclass
-class _World:
-    """The scene's world as a light: how to read its radiance at the current frame.
-
-    ``read`` returns the background's linear colour and strength (their product is the sky's
-    radiance, W·sr⁻¹·m⁻²) and is called once per frame, so keyframed values are followed;
-    ``None`` when the world cannot be baked, ``reason`` saying why.  ``notes`` are said once.
-    """
-
-    name: str
-    read: Callable[[], tuple[np.ndarray, float]] | None
-    reason: str = ""
-    notes: list[str] = field(default_factory=list)
-
-    @property
-    def label(self) -> str:
-        return f"world '{self.name}'"
-
-
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    """The sRGB transfer function undone (IEC 61966-2-1), elementwise."""
-    return np.where(c <= 0.04045, c / 12.92, ((np.maximum(c, 0.0) + 0.055) / 1.055) ** 2.4)
-
-
-def _image_mean(image: bpy.types.Image, projection: str) -> tuple[np.ndarray | None, str]:
-    """Mean linear RGB of an environment image over the sphere, and a note on how it was read.
-
-    Equirectangular rows are weighted by cos(latitude), the solid angle they cover; a mirror
-    ball is averaged over its pixels.  Byte images in an sRGB colour space are linearised
-    (``pixels`` gives their encoded values); float images and linear or non-colour spaces are
-    taken as they are.  ``None`` when the image has no pixels.
-    """
-    w, h = int(image.size[0]), int(image.size[1])
-    channels = int(image.channels)
-    if w == 0 or h == 0 or channels < 3:
-        return None, f"its image '{image.name}' has no pixels to read"
-    buf = np.empty(w * h * channels, dtype=np.float32)
-    image.pixels.foreach_get(buf)
-    rgb = buf.reshape(h, w, channels)[:, :, :3].astype(np.float64)
-    space = image.colorspace_settings.name
-    note = ""
-    if not image.is_float:
-        if "sRGB" in space:
-            rgb = _srgb_to_linear(rgb)
-        elif not (space.startswith("Linear") or space == "Non-Color"):
-            rgb = _srgb_to_linear(rgb)
-            note = f", its colour space {space} decoded as sRGB"
-    if projection == "EQUIRECTANGULAR":
-        lat = math.pi * ((np.arange(h) + 0.5) / h - 0.5)
-        weights = np.cos(lat)
-        mean = (rgb.mean(axis=1) * weights[:, None]).sum(axis=0) / weights.sum()
-    else:
-        mean = rgb.reshape(-1, 3).mean(axis=0)
-        note += f", its {projection.lower().replace('_', ' ')} pixels averaged without solid-angle weights"
-    return np.maximum(mean, 0.0), note
-
-
-def _world_light(scene: bpy.types.Scene) -> _World | None:
-    """The scene's world as a light (``None`` without a world).
-
-    Without nodes the world's flat ``color``; a Background node's Color × Strength (an RGB or
-    Value node feeding them is followed); an Environment Texture feeding the colour gives the
-    image's mean linear colour over the sphere (said in a note: the bake sees a uniform sky).
-    Anything else (a Sky Texture, other nodes, another shader) is not baked.
-    """
-    world = scene.world
-    if world is None:
-        return None
-    if not compat.world_uses_nodes(world):
-        return _World(world.name, lambda: (np.array(world.color[:3], dtype=np.float64), 1.0))
-    nt = world.node_tree
-    out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
-    if out is None or not out.inputs["Surface"].is_linked:
-        return _World(world.name, None, "its output has no surface shader")
-    node = out.inputs["Surface"].links[0].from_node
-    if node.bl_idname != "ShaderNodeBackground":
-        return _World(world.name, None, f"its surface is a {node.bl_idname}, not a Background node")
-    colour_in, strength_in = node.inputs["Color"], node.inputs["Strength"]
-    notes: list[str] = []
-    if strength_in.is_linked:
-        src = strength_in.links[0].from_node
-        if src.bl_idname != "ShaderNodeValue":
-            return _World(world.name, None, f"its Strength is driven by a {src.bl_idname}")
-        value_out = src.outputs[0]
-
-        def strength() -> float:
-            return float(value_out.default_value)
-    else:
-
-        def strength() -> float:
-            return float(strength_in.default_value)
-
-    if not colour_in.is_linked:
-        return _World(world.name, lambda: (np.array(colour_in.default_value[:3], dtype=np.float64), strength()))
-    src = colour_in.links[0].from_node
-    if src.bl_idname == "ShaderNodeRGB":
-        rgb_out = src.outputs[0]
-        return _World(world.name, lambda: (np.array(rgb_out.default_value[:3], dtype=np.float64), strength()))
-    if src.bl_idname == "ShaderNodeTexEnvironment":
-        if src.image is None:
-            return _World(world.name, None, "its Environment Texture has no image")
-        mean, how = _image_mean(src.image, src.projection)
-        if mean is None:
-            return _World(world.name, None, how)
-        notes.append(
-            f"the world '{world.name}' is baked as a uniform sky of its image '{src.image.name}' averaged"
-            f" (mean linear colour {np.round(mean, 4).tolist()}{how}): its light has no direction"
-        )
-        return _World(world.name, lambda: (mean.copy(), strength()), notes=notes)
-    if src.bl_idname == "ShaderNodeTexSky":
-        return _World(world.name, None, "a Sky Texture is not supported")
-    return _World(world.name, None, f"its Color is driven by a {src.bl_idname}")
-
-
-def _world_emits_now(world: _World, scene: bpy.types.Scene) -> bool:
-    """Whether a world that cannot be baked looks as if it emits (for the messages)."""
-    w = scene.world
-    if w is None or not compat.world_uses_nodes(w):
-        return False
-    nt = w.node_tree
-    out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
-    if out is None or not out.inputs["Surface"].is_linked:
-        return False
-    node = out.inputs["Surface"].links[0].from_node
-    if node.bl_idname == "ShaderNodeBackground":
-        colour_in, strength = node.inputs["Color"], node.inputs["Strength"]
-        if not strength.is_linked and float(strength.default_value) <= 0.0:
-            return False
-        if not colour_in.is_linked and not (np.array(colour_in.default_value[:3]) > 0.0).any():
-            return False
-    return True
-
-
-def _check_light_sources(scene: bpy.types.Scene, out: ExportedScene, world: _World | None) -> None:
-    """Say what lights the bake when the world is part of it (the solver itself warns when
-    nothing emits): a baked world is a light among the others; one that cannot be baked is
-    named with the reason."""
-    if world is None:
-        return
-    baked = any(lt.kind == "WORLD" for lt in out.lights)
-    if world.read is not None and not baked:
-        return  # a black world, or one of zero strength throughout
-    if world.read is None and not _world_emits_now(world, scene):
-        return
-    lamps = any(
-        lt.kind != "WORLD" and (np.asarray(lt.intensity) > 0.0).any() and (np.asarray(lt.color) > 0.0).any()
-        for lt in out.lights
-    )
-    emitters = any(
-        (np.asarray(m.emission) > 0.0).any() and (m.emission_scale is None or (np.asarray(m.emission_scale) > 0.0).any())
-        for m in out.meshes
-    )
-    if baked:
-        out.warnings.extend(world.notes)
-        if not (lamps or emitters):
-            out.warnings.append(
-                f"the scene is lit only by the {world.label}, baked as a uniform sky: surfaces it cannot"
-                " reach (the inside of a closed room) stay black"
-            )
-    elif lamps or emitters:
-        out.warnings.append(
-            f"the {world.label} is not baked ({world.reason}): only lamps and emissive materials light the bake"
-        )
-    else:
-        out.warnings.append(
-            f"the scene is lit only by the {world.label}, which is not baked ({world.reason}): the bake will be black"
-        )
-
-
-def _area_light_emitter(lob: bpy.types.Object, world: np.ndarray, power: np.ndarray, tint: np.ndarray) -> ExportedMesh:
-    """An area light as a one-sided emissive polygon with radiance P/(π·A) (notes §4.1)."""
-    light = lob.data
-    verts, sizes, idx = _area_light_geometry(light)
-    scale_x = np.linalg.norm(world[:, :3, 0], axis=1)
-    scale_y = np.linalg.norm(world[:, :3, 1], axis=1)
-    area = np.array(
-        [units.area_light_area(light.shape, light.size, light.size_y, sx, sy) for sx, sy in zip(scale_x, scale_y)]
-    )
-    normalized = compat.area_light_normalized(light)
-    radiance = np.array([units.area_light_radiance(p, a, normalized) for p, a in zip(power, area)])
-    rgb = tint * radiance[:, None]  # (N, 3) per frame
-    lum = rgb.sum(axis=1)
-    ref = int(np.argmax(lum))
-    emission = rgb[ref]
-    scale = None
-    if not np.allclose(lum, lum[ref]):
-        scale = lum / lum[ref] if lum[ref] > 0 else np.zeros_like(lum)
-    nf = len(sizes)
-    return ExportedMesh(
-        name=lob.name,
-        vertices=verts,
-        face_sizes=sizes,
-        face_indices=idx,
-        reflectance=np.zeros((nf, 3)),
-        emission=np.tile(emission, (nf, 1)),
-        world_from_object=np.ascontiguousarray(world),
-        emission_scale=scale,
-        is_light=True,
-    )
