@@ -20,6 +20,16 @@ pub const IDENTITY: Matrix4 = [
     [0.0, 0.0, 0.0, 1.0],
 ];
 
+/// A translation matrix.
+#[must_use]
+pub fn translation(x: f64, y: f64, z: f64) -> Matrix4 {
+    let mut m = IDENTITY;
+    m[0][3] = x;
+    m[1][3] = y;
+    m[2][3] = z;
+    m
+}
+
 /// A decomposed affine transform: translation, rotation and per-axis scale.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trs {
@@ -290,7 +300,6 @@ impl RigidMotion {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::translation;
 
     #[test]
     fn decomposition_round_trips() {

@@ -59,17 +59,7 @@ pub struct Mesh {
 }
 
 /// The 4×4 matrices of the scene format are defined with the rigid motions that read them.
-pub use crate::motion::{Matrix4, IDENTITY};
-
-/// A translation matrix.
-#[must_use]
-pub fn translation(x: f64, y: f64, z: f64) -> Matrix4 {
-    let mut m = IDENTITY;
-    m[0][3] = x;
-    m[1][3] = y;
-    m[2][3] = z;
-    m
-}
+pub use crate::motion::{translation, Matrix4, IDENTITY};
 
 /// An object: a mesh, per-face materials and a rigid motion.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
