@@ -75,9 +75,6 @@ pub struct Solution {
     patch_of: Vec<Vec<u32>>,
     /// Duplicated faces: for each corner, the twin's corner at the same place.
     aliases: std::collections::HashMap<(usize, usize), [u8; 4]>,
-    /// The patches of two-sided faces (both sides); a corner's gather is shared only between
-    /// faces of the same sidedness.
-    sided: std::collections::HashSet<u32>,
     /// Statistics of the solve.
     pub stats: Stats,
 }
@@ -99,12 +96,9 @@ const BACK_SHOWN_BELOW: f64 = 0.01;
 /// contact shadow on an open floor whose back sees the world keeps its front.
 fn shown_backs(
     parts: &[Part],
-    back_of: &std::collections::HashMap<u32, u32>,
+    back_of: &std::collections::BTreeMap<u32, u32>,
     objects: usize,
 ) -> Vec<usize> {
-    // In patch order, so the sums do not depend on the map's order.
-    let mut pairs: Vec<(u32, u32)> = back_of.iter().map(|(&f, &b)| (f, b)).collect();
-    pairs.sort_unstable();
     let mut reflected = vec![[0.0f64; 2]; objects];
     for part in parts {
         let (h, tr) = (&part.hierarchy, &part.transport);
@@ -112,7 +106,8 @@ fn shown_backs(
             let e = h.get(h.roots[p as usize]);
             e.area * (0..3).map(|ch| e.b[ch][0] - e.emission[ch][0]).sum::<f64>()
         };
-        for &(front, back) in &pairs {
+        // In patch order (a BTreeMap), so the sums do not depend on a hash order.
+        for (&front, &back) in back_of {
             let o = tr.patches[front as usize].object as usize;
             reflected[o][0] += of(front);
             reflected[o][1] += of(back);
@@ -130,14 +125,19 @@ const TRI_CORNERS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
 const QUAD_CORNERS: [[f64; 2]; 4] = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
 
 impl Solution {
-    pub(crate) fn new(scene: &Scene, parts: Vec<Part>, smoothing_angle: f64, stats: Stats) -> Self {
+    pub(crate) fn new(
+        scene: &Scene,
+        parts: Vec<Part>,
+        smoothing_angle: f64,
+        mut stats: Stats,
+    ) -> Self {
         let mut patch_of: Vec<Vec<u32>> = scene
             .objects
             .iter()
             .map(|o| vec![u32::MAX; o.mesh.face_sizes.len()])
             .collect();
         // A two-sided face is two patches, front then back (Transport::new).
-        let mut back_of = std::collections::HashMap::new();
+        let mut back_of = std::collections::BTreeMap::new();
         if let Some(p) = parts.first() {
             for (pi, patch) in p.transport.patches.iter().enumerate() {
                 let slot = &mut patch_of[patch.object as usize][patch.face as usize];
@@ -148,8 +148,6 @@ impl Solution {
                 }
             }
         }
-        let sided = back_of.iter().flat_map(|(&f, &b)| [f, b]).collect();
-        let mut stats = stats;
         for o in shown_backs(&parts, &back_of, scene.objects.len()) {
             for slot in &mut patch_of[o] {
                 if let Some(&back) = back_of.get(slot) {
@@ -177,7 +175,6 @@ impl Solution {
             parts,
             patch_of,
             aliases,
-            sided,
             stats,
         };
         sol.reconstruct(scene, smoothing_angle);

@@ -65,6 +65,8 @@ impl Solution {
             // Corners that are one point of one surface: the same vertex, the same plane, the
             // same material and sidedness. The final gather reads the point once, at the
             // first of them.
+            let patches = &self.parts[0].transport.patches;
+            let two_sided = |p: u32| scene.objects[patches[p as usize].object as usize].two_sided;
             let same_point = |a: usize, b: usize| {
                 let (fa, fb) = (slots[a].0, slots[b].0);
                 let (pa, pb) = (self.patch_of[oi][fa], self.patch_of[oi][fb]);
@@ -73,7 +75,7 @@ impl Solution {
                     && normals[fa].dot(normals[fb]) >= 1.0 - 1e-9
                     && obj.reflectance[fa] == obj.reflectance[fb]
                     && obj.emission[fa] == obj.emission[fb]
-                    && self.sided.contains(&pa) == self.sided.contains(&pb)
+                    && two_sided(pa) == two_sided(pb)
             };
             let first: Vec<usize> = (0..slots.len())
                 .map(|s| {
