@@ -40,31 +40,12 @@ fn main() {
     let eps: f64 = args.get(3).and_then(|v| v.parse().ok()).unwrap_or(0.05);
     let light_kind = args.get(4).cloned().unwrap_or("point".into());
     let frames = 24;
-    let mut scene = sthr::scenes::cornell(frames);
-    scene.objects.retain(|o| o.name != "light");
-    for o in &mut scene.objects {
-        if o.name == "moving_box" {
-            o.world_from_object.truncate(1);
-        }
-    }
+    let mut scene = sthr::scenes::cornell_unlit(frames);
     let intensity: Vec<f64> = (0..frames)
         .map(|f| 1.0 + 8.0 * ramp(&shape, f as f64 / (frames - 1) as f64))
         .collect();
     if light_kind == "emitter" {
-        let mesh = sthr::scenes::quad_mesh([
-            [0.4, 0.4, 0.999],
-            [0.4, 0.6, 0.999],
-            [0.6, 0.6, 0.999],
-            [0.6, 0.4, 0.999],
-        ]);
-        let i = scene.add_object(
-            "lamp",
-            mesh,
-            [0.0; 3],
-            [3.0; 3],
-            vec![sthr::scene::IDENTITY],
-        );
-        scene.objects[i].emission_scale = intensity.clone();
+        sthr::scenes::add_ceiling_lamp(&mut scene, intensity.clone());
     } else {
         let kind = match light_kind.as_str() {
             "spot" => LightKind::Spot {

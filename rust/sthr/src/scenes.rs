@@ -359,6 +359,33 @@ pub fn cornell(frames: usize) -> Scene {
     s
 }
 
+/// The Cornell box of [`cornell`] with its boxes still and its ceiling light removed: the
+/// set-up of the ramped-light studies (notes/time-resolution.md, `examples/time_ramps.rs`).
+#[must_use]
+pub fn cornell_unlit(frames: usize) -> Scene {
+    let mut scene = cornell(frames);
+    scene.objects.retain(|o| o.name != "light");
+    for o in &mut scene.objects {
+        o.world_from_object.truncate(1);
+    }
+    scene
+}
+
+/// Adds `lamp`, an emissive 0.2 m square 1 mm under the centre of the Cornell ceiling
+/// (radiance 3 per channel, black), its emission scaled per frame by `emission_scale`.
+/// Returns its object index.
+pub fn add_ceiling_lamp(scene: &mut Scene, emission_scale: Vec<f64>) -> usize {
+    let mesh = quad_mesh([
+        [0.4, 0.4, 0.999],
+        [0.4, 0.6, 0.999],
+        [0.6, 0.6, 0.999],
+        [0.6, 0.4, 0.999],
+    ]);
+    let i = scene.add_object("lamp", mesh, [0.0; 3], [3.0; 3], vec![IDENTITY]);
+    scene.objects[i].emission_scale = emission_scale;
+    i
+}
+
 /// The seed's SPOTS scene: a closed 8×8×3 m room with red, blue, green and grey walls, four
 /// boxes, and four spotlights under the ceiling sweeping around over the walls (one full turn
 /// over the animation), `frames` frames at 25 fps (the paper: 600).

@@ -27,6 +27,9 @@ pub struct Stats {
     pub space_splits: u64,
     /// Splits in time.
     pub time_splits: u64,
+    /// Elements split in time before space whose space split was put on top
+    /// (`Hierarchy::space_over_time`), to refine a link from them in space.
+    pub space_over_time: u64,
     /// Cluster links split in time (two half-interval links, seed §3.3).
     pub cluster_time_splits: u64,
     /// Refine–gather–push-pull iterations.

@@ -64,14 +64,15 @@ impl Profiles {
         Self::default()
     }
 
-    /// The profiles of every element of `h` whose subtree is split in time (elements are
-    /// stored after their parents, so one pass from the end sees children first).
+    /// The profiles of every element of `h` whose subtree is split in time (children before
+    /// their parents: [`Hierarchy::post_order`]).
     #[must_use]
     pub fn build(h: &Hierarchy) -> Self {
         let n = h.elements.len();
         let mut index: Vec<Option<(u8, u32)>> = vec![None; n];
         let mut pieces: Vec<Rgb> = Vec::new();
-        for id in (0..n).rev() {
+        for id in h.post_order() {
+            let id = id as usize;
             let el = &h.elements[id];
             let made: Option<Vec<Rgb>> = match el.children {
                 Children::None => None,

@@ -81,30 +81,11 @@ enum Source {
 }
 
 fn scene(source: Source, r: Ramp) -> Scene {
-    let mut scene = sthr::scenes::cornell(FRAMES);
-    scene.objects.retain(|o| o.name != "light");
-    for o in &mut scene.objects {
-        if o.name == "moving_box" {
-            o.world_from_object.truncate(1);
-        }
-    }
+    let mut scene = sthr::scenes::cornell_unlit(FRAMES);
     let strength: Vec<f64> = (0..FRAMES).map(|f| ramp(r, f)).collect();
     match source {
         Source::Emitter => {
-            let mesh = sthr::scenes::quad_mesh([
-                [0.4, 0.4, 0.999],
-                [0.4, 0.6, 0.999],
-                [0.6, 0.6, 0.999],
-                [0.6, 0.4, 0.999],
-            ]);
-            let i = scene.add_object(
-                "lamp",
-                mesh,
-                [0.0; 3],
-                [3.0; 3],
-                vec![sthr::scene::IDENTITY],
-            );
-            scene.objects[i].emission_scale = strength;
+            sthr::scenes::add_ceiling_lamp(&mut scene, strength);
         }
         _ => {
             let (kind, direction, k) = match source {
@@ -241,6 +222,17 @@ fn spot_sun_and_emitter_ramps() {
     for source in [Source::Spot, Source::Sun, Source::Emitter] {
         let w = check(source, Ramp::Smoothstep, 2, 0.05);
         eprintln!("{source:?} smoothstep: worst {w:.2} ε·scale");
+    }
+}
+
+/// An emissive face switched on, and off, at mid-clip: the floor under it is halved in time
+/// around the switch before it is split in space, and what it reflects is refined in space all
+/// the same (`Hierarchy::space_over_time`).
+#[test]
+fn emitter_switching_on_and_off() {
+    for r in [Ramp::StepOn, Ramp::SwitchOff] {
+        let w = check(Source::Emitter, r, 2, 0.05);
+        eprintln!("emitter {r:?}: worst {w:.2} ε·scale");
     }
 }
 

@@ -36,6 +36,8 @@ mod cluster_refine;
 mod gather;
 mod link;
 mod refine;
+#[cfg(test)]
+mod time_tests;
 mod verdict;
 
 /// Where a link's light comes from (defined with the final gather's links, which carry it too).
@@ -144,6 +146,9 @@ struct Solver<'a> {
     /// Each element's radiance over time as its subtree holds it (built after each
     /// push-pull while [`Self::time_detail`] is on; empty otherwise).
     profiles: crate::time_detail::Profiles,
+    /// Elements replaced in this refinement pass by [`Hierarchy::space_over_time`], with
+    /// their replacements: the links at them move to those.
+    replaced: std::collections::BTreeMap<ElemId, [ElemId; 4]>,
 }
 
 /// Linear interpolation of per-frame values at fractional frame `u` (clamped to the ends).
@@ -269,6 +274,7 @@ fn accumulate(total: &mut Stats, s: &Stats) {
     total.space_splits += s.space_splits;
     total.time_splits += s.time_splits;
     total.cluster_time_splits += s.cluster_time_splits;
+    total.space_over_time += s.space_over_time;
     total.iterations = total.iterations.max(s.iterations);
     total.converged = if total.iterations == s.iterations && total.elements == s.elements {
         s.converged
@@ -338,6 +344,7 @@ impl<'a> Solver<'a> {
             link_mem: 0,
             clusters: Clusters::default(),
             profiles: crate::time_detail::Profiles::none(),
+            replaced: std::collections::BTreeMap::new(),
         }
     }
 }
@@ -546,87 +553,5 @@ impl Solver<'_> {
         s.element_bytes = (self.h.elements.len() * ELEMENT_BYTES) as u64;
         s.link_bytes = self.links.iter().map(link_bytes).sum::<usize>() as u64;
         s
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// The temporal budget holds when the solve ends, not only when it was last checked: a
-    /// Cornell box lit through its open front by a sun whose strength follows a smoothstep
-    /// (every wall lit by what the floor reflects), M2 and M3 at the default threshold. After
-    /// the last push-pull, no time leaf of a receiver that could still be halved misses its
-    /// budget |e_n(τ)| ≤ δ·max(R_n(τ), ε(τ)) (`refine_receiver_time`).
-    #[test]
-    fn the_temporal_budget_holds_at_the_end_of_a_solve() {
-        let frames = 12;
-        let mut scene = crate::scenes::cornell(frames);
-        scene.objects.retain(|o| o.name != "light");
-        for o in &mut scene.objects {
-            o.world_from_object.truncate(1);
-        }
-        scene.add_light(crate::scene::Light {
-            name: "sun".into(),
-            radius: 0.0,
-            kind: crate::scene::LightKind::Sun,
-            position: vec![[0.5, 0.5, 0.6]],
-            direction: vec![[0.2, 0.6, -0.8]],
-            color: vec![[1.0; 3]],
-            intensity: (0..frames)
-                .map(|f| {
-                    let u = f as f64 / (frames - 1) as f64;
-                    0.5 * (1.0 + 8.0 * u * u * (3.0 - 2.0 * u))
-                })
-                .collect(),
-        });
-        for order in [2, 3] {
-            let settings = Settings {
-                order,
-                min_area_fraction: 1e-3,
-                ..Settings::default()
-            };
-            let report = scene.validate().expect("valid scene");
-            let fr = scene.frames;
-            let clock = Clock {
-                duration: fr.duration(),
-                fps: fr.fps,
-                fixed: None,
-                max_level: 4,
-            };
-            let progress = Progress::new();
-            let mut s = Solver::new(
-                &scene,
-                &settings,
-                clock,
-                order,
-                &progress,
-                &report.skipped_faces,
-            );
-            s.run((0, 1)).expect("solve");
-            assert!(
-                s.time_detail(),
-                "the sun's strength changes: time detail is on"
-            );
-            let receivers = s.budget_receivers();
-            assert!(
-                !receivers.is_empty(),
-                "L={order}: no receiver with time detail"
-            );
-            let leaves: usize = receivers
-                .iter()
-                .map(|(k, _)| crate::time_detail::time_leaves(&s.h, *k).len())
-                .sum();
-            assert!(
-                leaves > receivers.len(),
-                "L={order}: no receiver split in time"
-            );
-            let over = s.over_budget(&receivers);
-            assert!(
-                over.is_empty(),
-                "L={order}: {} of {leaves} time leaves over their temporal budget",
-                over.len()
-            );
-        }
     }
 }

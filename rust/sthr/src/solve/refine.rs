@@ -85,6 +85,12 @@ impl Solver<'_> {
                     continue;
                 }
                 let (recv, src) = (self.links[i].receiver, self.links[i].source);
+                // An end replaced by an earlier rotation in this loop: the link moves to the
+                // replacements below and is judged there.
+                let replaced = |e: ElemId| !is_cluster(e) && self.replaced.contains_key(&e);
+                if replaced(recv) || matches!(src, Source::Element(e) if replaced(e)) {
+                    continue;
+                }
                 // A space verdict never falls back to time: errors that do not vary in time are
                 // not reduced by a time split (and a static scene must never split in time).
                 let cluster_link =
@@ -106,6 +112,24 @@ impl Solver<'_> {
                     dead[i] = true;
                     fresh.extend(new);
                 }
+            }
+            // Links at elements replaced by a rotation (Self::space_over_time) move to their
+            // replacements, the fresh ones as the kept ones.
+            if !self.replaced.is_empty() {
+                let mut moved = Vec::new();
+                for (i, l) in self.links.iter().enumerate() {
+                    if dead[i] {
+                        continue;
+                    }
+                    let at = |e: ElemId| !is_cluster(e) && self.replaced.contains_key(&e);
+                    if at(l.receiver) || matches!(l.source, Source::Element(e) if at(e)) {
+                        dead[i] = true;
+                        moved.push(l.renewed(l.receiver));
+                    }
+                }
+                fresh.extend(moved);
+                fresh = self.move_replaced(fresh);
+                self.replaced.clear();
             }
             // Links stay at space leaves of their receivers: a link whose receiver was split in
             // space moves to the four children, so that every element's links are computed over
@@ -206,10 +230,10 @@ impl Solver<'_> {
     /// factor ḡ) whose emitter is split in time somewhere below and covers the receiver's
     /// interval, in element order.
     pub(super) fn budget_receivers(&self) -> Vec<(ElemId, Vec<(ElemId, f64)>)> {
-        // Whether each element's subtree is split in time (children come after their
-        // parents, so one pass from the end fills it).
+        // Whether each element's subtree is split in time (children before parents).
         let mut timed = vec![false; self.h.elements.len()];
-        for i in (0..self.h.elements.len()).rev() {
+        for i in self.h.post_order() {
+            let i = i as usize;
             timed[i] = match self.h.elements[i].children {
                 Children::Time(_) => true,
                 Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
@@ -420,6 +444,76 @@ impl Solver<'_> {
         self.h.split_space(e, |r| tr.region_area(patch, r, iv))
     }
 
+    /// An emitter split in time before space that a link needs to see in parts: its space
+    /// split is put above its time split ([`Hierarchy::space_over_time`]) when surface links
+    /// deliver time detail and its quarters are over the area floor. Returns its new space
+    /// children; the elements it replaced are recorded in `replaced` and their links move in
+    /// [`Self::move_replaced`].
+    pub(super) fn space_over_time(&mut self, e: ElemId) -> Option<[ElemId; 4]> {
+        if !self.time_detail() || self.h.get(e).area / 4.0 < self.min_area {
+            return None;
+        }
+        let patch = self.h.get(e).patch;
+        let tr = &self.tr;
+        let replaced = self
+            .h
+            .space_over_time(e, |r, iv| tr.region_area(patch, r, iv));
+        if replaced.is_empty() {
+            return None;
+        }
+        self.stats.space_over_time += 1;
+        self.replaced.extend(replaced);
+        match self.h.get(e).children {
+            Children::Space(ids) => Some(ids),
+            _ => None,
+        }
+    }
+
+    /// The links at elements replaced by [`Self::space_over_time`] in this pass, at their
+    /// replacements (a link between two replaced elements goes to every pair); links at no
+    /// replaced element are returned as they are. Replacements may have been replaced in turn.
+    pub(super) fn move_replaced(&self, links: Vec<Link>) -> Vec<Link> {
+        if self.replaced.is_empty() {
+            return links;
+        }
+        let live = |id: ElemId| -> Vec<ElemId> {
+            let mut out = Vec::new();
+            let mut stack = vec![id];
+            while let Some(x) = stack.pop() {
+                match self.replaced.get(&x) {
+                    Some(r) if !is_cluster(x) => stack.extend(r.iter().rev()),
+                    _ => out.push(x),
+                }
+            }
+            out
+        };
+        let mut out = Vec::with_capacity(links.len());
+        for l in links {
+            let src_moved = matches!(l.source, Source::Element(e) if !is_cluster(e) && self.replaced.contains_key(&e));
+            let recv_moved = !is_cluster(l.receiver) && self.replaced.contains_key(&l.receiver);
+            if !src_moved && !recv_moved {
+                out.push(l);
+                continue;
+            }
+            let receivers = live(l.receiver);
+            let sources: Vec<Source> = match l.source {
+                Source::Element(e) if src_moved => {
+                    live(e).into_iter().map(Source::Element).collect()
+                }
+                s => vec![s],
+            };
+            for &r in &receivers {
+                for &s in &sources {
+                    out.push(Link {
+                        interval: l.interval,
+                        ..Link::new(r, s)
+                    });
+                }
+            }
+        }
+        out
+    }
+
     pub(super) fn split_time(&mut self, e: ElemId) -> [ElemId; 2] {
         self.stats.time_splits += 1;
         let patch = self.h.get(e).patch;
@@ -495,7 +589,9 @@ impl Solver<'_> {
                 Children::Space(ids) => ids.to_vec(),
                 Children::Time(ids) => {
                     if tk == tl {
-                        return None;
+                        return s.space_over_time(l).map(|kids| {
+                            kids.into_iter().map(|c| (k, Source::Element(c))).collect()
+                        });
                     }
                     ids.iter()
                         .copied()

@@ -110,6 +110,51 @@ impl Solver<'_> {
         !self.brightness.is_empty() && self.eps > 0.0 && self.tr.clock.fixed.is_none()
     }
 
+    /// The temporal bias of a light link against its budget (notes/time-resolution.md): at
+    /// control time τ_m the mean of its errors over the receiver's control points,
+    /// ē(τ_m) = (1/n_c) Σ_c e(x_c, τ_m), is a bias of the receiver's mean then, and its part
+    /// that varies in time, ē(τ_m) − ⟨ē⟩, has one sign over every receiver of a light whose
+    /// power ramps (a linear fit over a leaf misses a convex ramp at both ends). It is held,
+    /// as a receiver's temporal budget is ([`Self::refine_receiver_time`]), to
+    ///
+    /// δ · max(R(τ_m), ε(τ_m)),   δ = threshold / [`TIME_COHERENCE`],
+    ///
+    /// R(τ) = Σ_ch ρ_ch L_ch(τ) what the link delivers then (channel sums, as the errors).
+    /// Held to ε(τ) alone, the smoothstep spot of `examples/time_ramps.rs` left every surface
+    /// 7–14 % dark at the first frame, where the light is at a fifth of its mean. Returns the
+    /// largest ratio (above 1 the link is split in time); 0 when time detail is off, the link
+    /// is constant in time or its interval cannot be halved.
+    pub(super) fn light_bias_in_time(&self, l: &Link, errs: &[f64], nc: usize, nt: usize) -> f64 {
+        let iv = self.h.get(l.receiver).interval;
+        if !self.time_detail() || nt <= 1 || nc == 0 || !self.tr.can_split_time(iv) {
+            return 0.0;
+        }
+        let clock = &self.tr.clock;
+        let times = clock.control_times(iv);
+        if times.len() != nt {
+            return 0.0;
+        }
+        let rho = self.rho[self.h.get(l.receiver).patch as usize];
+        let order = self.h.order;
+        let bias: Vec<f64> = (0..nt)
+            .map(|m| (0..nc).map(|c| errs[c * nt + m]).sum::<f64>() / nc as f64)
+            .collect();
+        let mean = bias.iter().sum::<f64>() / nt as f64;
+        let delta = self.settings.threshold / TIME_COHERENCE;
+        let mut worst: f64 = 0.0;
+        for (m, &t) in times.iter().enumerate() {
+            let s = clock.s(iv, t);
+            let r: f64 = (0..3)
+                .map(|ch| rho[ch] * crate::basis::eval(&l.coef[ch], order, s))
+                .sum();
+            let allowed = delta * r.abs().max(self.eps * self.brightness_at(t));
+            if allowed > 0.0 {
+                worst = worst.max((bias[m] - mean).abs() / allowed);
+            }
+        }
+        worst
+    }
+
     /// Whether receiver `k` can be refined in space no further: a leaf whose quarter would be
     /// under the area floor.
     pub(super) fn stuck_in_space(&self, k: ElemId) -> bool {
@@ -244,15 +289,20 @@ impl Solver<'_> {
                 let nt = usize::from(l.n_times);
                 let mut errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
+                let bias_in_time = self.light_bias_in_time(l, &errs, nc, nt);
                 let light_err = l.light_err * self.weigh_in_time(&mut errs, nt, ek.interval);
                 match decide(light_err, &errs, nc, nt, eps) {
+                    // Space first: a receiver split in time before space holds its links
+                    // at its time children, however coarse they are in space.
+                    Verdict::Keep if bias_in_time > 1.0 => Verdict::Time,
                     Verdict::Space if self.time_detail() && self.stuck_in_space(l.receiver) => {
                         // At the area floor a space split is not possible, and the link would
                         // keep its whole interval: halve it in time where the error's part
                         // that varies in time alone exceeds ε (a light ramping under a shadow
                         // edge), a bounded fallback (oracle::temporal_part).
                         if self.tr.can_split_time(l.interval)
-                            && crate::oracle::temporal_part(&errs, nc, nt) > eps
+                            && (crate::oracle::temporal_part(&errs, nc, nt) > eps
+                                || bias_in_time > 1.0)
                         {
                             Verdict::Time
                         } else {
