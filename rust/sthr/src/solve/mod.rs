@@ -36,6 +36,7 @@ mod cluster_refine;
 mod gather;
 mod link;
 mod refine;
+mod space_over_time;
 #[cfg(test)]
 mod time_tests;
 mod verdict;

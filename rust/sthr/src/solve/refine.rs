@@ -113,24 +113,8 @@ impl Solver<'_> {
                     fresh.extend(new);
                 }
             }
-            // Links at elements replaced by a rotation (Self::space_over_time) move to their
-            // replacements, the fresh ones as the kept ones.
-            if !self.replaced.is_empty() {
-                let mut moved = Vec::new();
-                for (i, l) in self.links.iter().enumerate() {
-                    if dead[i] {
-                        continue;
-                    }
-                    let at = |e: ElemId| !is_cluster(e) && self.replaced.contains_key(&e);
-                    if at(l.receiver) || matches!(l.source, Source::Element(e) if at(e)) {
-                        dead[i] = true;
-                        moved.push(l.renewed(l.receiver));
-                    }
-                }
-                fresh.extend(moved);
-                fresh = self.move_replaced(fresh);
-                self.replaced.clear();
-            }
+            // Links at elements replaced by a rotation move to their replacements.
+            fresh = self.move_links_of_replaced(&mut dead, fresh);
             // Links stay at space leaves of their receivers: a link whose receiver was split in
             // space moves to the four children, so that every element's links are computed over
             // that element itself and a closed uniform enclosure stays exact at any threshold.
@@ -442,76 +426,6 @@ impl Solver<'_> {
         let iv = self.h.get(e).interval;
         let tr = &self.tr;
         self.h.split_space(e, |r| tr.region_area(patch, r, iv))
-    }
-
-    /// An emitter split in time before space that a link needs to see in parts: its space
-    /// split is put above its time split ([`Hierarchy::space_over_time`]) when surface links
-    /// deliver time detail and its quarters are over the area floor. Returns its new space
-    /// children; the elements it replaced are recorded in `replaced` and their links move in
-    /// [`Self::move_replaced`].
-    pub(super) fn space_over_time(&mut self, e: ElemId) -> Option<[ElemId; 4]> {
-        if !self.time_detail() || self.h.get(e).area / 4.0 < self.min_area {
-            return None;
-        }
-        let patch = self.h.get(e).patch;
-        let tr = &self.tr;
-        let replaced = self
-            .h
-            .space_over_time(e, |r, iv| tr.region_area(patch, r, iv));
-        if replaced.is_empty() {
-            return None;
-        }
-        self.stats.space_over_time += 1;
-        self.replaced.extend(replaced);
-        match self.h.get(e).children {
-            Children::Space(ids) => Some(ids),
-            _ => None,
-        }
-    }
-
-    /// The links at elements replaced by [`Self::space_over_time`] in this pass, at their
-    /// replacements (a link between two replaced elements goes to every pair); links at no
-    /// replaced element are returned as they are. Replacements may have been replaced in turn.
-    pub(super) fn move_replaced(&self, links: Vec<Link>) -> Vec<Link> {
-        if self.replaced.is_empty() {
-            return links;
-        }
-        let live = |id: ElemId| -> Vec<ElemId> {
-            let mut out = Vec::new();
-            let mut stack = vec![id];
-            while let Some(x) = stack.pop() {
-                match self.replaced.get(&x) {
-                    Some(r) if !is_cluster(x) => stack.extend(r.iter().rev()),
-                    _ => out.push(x),
-                }
-            }
-            out
-        };
-        let mut out = Vec::with_capacity(links.len());
-        for l in links {
-            let src_moved = matches!(l.source, Source::Element(e) if !is_cluster(e) && self.replaced.contains_key(&e));
-            let recv_moved = !is_cluster(l.receiver) && self.replaced.contains_key(&l.receiver);
-            if !src_moved && !recv_moved {
-                out.push(l);
-                continue;
-            }
-            let receivers = live(l.receiver);
-            let sources: Vec<Source> = match l.source {
-                Source::Element(e) if src_moved => {
-                    live(e).into_iter().map(Source::Element).collect()
-                }
-                s => vec![s],
-            };
-            for &r in &receivers {
-                for &s in &sources {
-                    out.push(Link {
-                        interval: l.interval,
-                        ..Link::new(r, s)
-                    });
-                }
-            }
-        }
-        out
     }
 
     pub(super) fn split_time(&mut self, e: ElemId) -> [ElemId; 2] {
