@@ -87,8 +87,7 @@ impl Solver<'_> {
                 let (recv, src) = (self.links[i].receiver, self.links[i].source);
                 // An end replaced by an earlier rotation in this loop: the link moves to the
                 // replacements below and is judged there.
-                let replaced = |e: ElemId| !is_cluster(e) && self.replaced.contains_key(&e);
-                if replaced(recv) || matches!(src, Source::Element(e) if replaced(e)) {
+                if self.touches_replaced(recv, src) {
                     continue;
                 }
                 // A space verdict never falls back to time: errors that do not vary in time are

@@ -31,6 +31,16 @@ impl Solver<'_> {
         }
     }
 
+    /// Whether link end `e` (a receiver, or an element source) was replaced in this pass.
+    pub(super) fn is_replaced(&self, e: ElemId) -> bool {
+        !is_cluster(e) && self.replaced.contains_key(&e)
+    }
+
+    /// Whether either end of the link (receiver `k`, source `src`) was replaced in this pass.
+    pub(super) fn touches_replaced(&self, k: ElemId, src: Source) -> bool {
+        self.is_replaced(k) || matches!(src, Source::Element(e) if self.is_replaced(e))
+    }
+
     /// The links at elements replaced by [`Self::space_over_time`] in this pass, at their
     /// replacements (a link between two replaced elements goes to every pair); links at no
     /// replaced element are returned as they are. Replacements may have been replaced in turn.
@@ -51,15 +61,13 @@ impl Solver<'_> {
         };
         let mut out = Vec::with_capacity(links.len());
         for l in links {
-            let src_moved = matches!(l.source, Source::Element(e) if !is_cluster(e) && self.replaced.contains_key(&e));
-            let recv_moved = !is_cluster(l.receiver) && self.replaced.contains_key(&l.receiver);
-            if !src_moved && !recv_moved {
+            if !self.touches_replaced(l.receiver, l.source) {
                 out.push(l);
                 continue;
             }
             let receivers = live(l.receiver);
             let sources: Vec<Source> = match l.source {
-                Source::Element(e) if src_moved => {
+                Source::Element(e) if self.is_replaced(e) => {
                     live(e).into_iter().map(Source::Element).collect()
                 }
                 s => vec![s],
@@ -82,19 +90,14 @@ impl Solver<'_> {
     pub(super) fn move_links_of_replaced(
         &mut self,
         dead: &mut [bool],
-        fresh: Vec<Link>,
+        mut fresh: Vec<Link>,
     ) -> Vec<Link> {
         if self.replaced.is_empty() {
             return fresh;
         }
-        let mut fresh = fresh;
         let mut moved = Vec::new();
         for (i, l) in self.links.iter().enumerate() {
-            if dead[i] {
-                continue;
-            }
-            let at = |e: ElemId| !is_cluster(e) && self.replaced.contains_key(&e);
-            if at(l.receiver) || matches!(l.source, Source::Element(e) if at(e)) {
+            if !dead[i] && self.touches_replaced(l.receiver, l.source) {
                 dead[i] = true;
                 moved.push(l.renewed(l.receiver));
             }

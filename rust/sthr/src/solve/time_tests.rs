@@ -125,12 +125,9 @@ fn light_links_hold_their_temporal_bias() {
             if !matches!(l.source, Source::Light(_)) {
                 continue;
             }
-            let nt = usize::from(l.n_times);
-            let errs: Vec<f64> = l.control.iter().map(|v| f64::from(*v)).collect();
-            let nc = errs.len() / nt.max(1);
-            if nt > 1 && s.tr.can_split_time(s.h.get(l.receiver).interval) {
+            if l.n_times > 1 && s.tr.can_split_time(s.h.get(l.receiver).interval) {
                 checked += 1;
-                if s.light_bias_in_time(l, &errs, nc, nt) > 1.0 {
+                if s.light_bias_in_time(l) > 1.0 {
                     over += 1;
                 }
             }

@@ -123,12 +123,16 @@ impl Solver<'_> {
     /// Held to ε(τ) alone, the smoothstep spot of `examples/time_ramps.rs` left every surface
     /// 7–14 % dark at the first frame, where the light is at a fifth of its mean. Returns the
     /// largest ratio (above 1 the link is split in time); 0 when time detail is off, the link
-    /// is constant in time or its interval cannot be halved.
-    pub(super) fn light_bias_in_time(&self, l: &Link, errs: &[f64], nc: usize, nt: usize) -> f64 {
+    /// is constant in time or its interval cannot be halved. The errors are the link's fixed
+    /// oracle errors `control[c·nt + m]`, read only when the space verdict asks.
+    pub(super) fn light_bias_in_time(&self, l: &Link) -> f64 {
         let iv = self.h.get(l.receiver).interval;
+        let nt = usize::from(l.n_times);
+        let nc = l.control.len() / nt.max(1);
         if !self.time_detail() || nt <= 1 || nc == 0 || !self.tr.can_split_time(iv) {
             return 0.0;
         }
+        let errs = &l.control;
         let clock = &self.tr.clock;
         let times = clock.control_times(iv);
         if times.len() != nt {
@@ -137,7 +141,7 @@ impl Solver<'_> {
         let rho = self.rho[self.h.get(l.receiver).patch as usize];
         let order = self.h.order;
         let bias: Vec<f64> = (0..nt)
-            .map(|m| (0..nc).map(|c| errs[c * nt + m]).sum::<f64>() / nc as f64)
+            .map(|m| (0..nc).map(|c| f64::from(errs[c * nt + m])).sum::<f64>() / nc as f64)
             .collect();
         let mean = bias.iter().sum::<f64>() / nt as f64;
         let delta = self.settings.threshold / TIME_COHERENCE;
@@ -289,12 +293,11 @@ impl Solver<'_> {
                 let nt = usize::from(l.n_times);
                 let mut errs: Vec<f64> = l.control[..].iter().map(|v| f64::from(*v)).collect();
                 let nc = errs.len() / nt.max(1);
-                let bias_in_time = self.light_bias_in_time(l, &errs, nc, nt);
                 let light_err = l.light_err * self.weigh_in_time(&mut errs, nt, ek.interval);
                 match decide(light_err, &errs, nc, nt, eps) {
                     // Space first: a receiver split in time before space holds its links
                     // at its time children, however coarse they are in space.
-                    Verdict::Keep if bias_in_time > 1.0 => Verdict::Time,
+                    Verdict::Keep if self.light_bias_in_time(l) > 1.0 => Verdict::Time,
                     Verdict::Space if self.time_detail() && self.stuck_in_space(l.receiver) => {
                         // At the area floor a space split is not possible, and the link would
                         // keep its whole interval: halve it in time where the error's part
@@ -302,7 +305,7 @@ impl Solver<'_> {
                         // edge), a bounded fallback (oracle::temporal_part).
                         if self.tr.can_split_time(l.interval)
                             && (crate::oracle::temporal_part(&errs, nc, nt) > eps
-                                || bias_in_time > 1.0)
+                                || self.light_bias_in_time(l) > 1.0)
                         {
                             Verdict::Time
                         } else {
