@@ -132,6 +132,9 @@ def test_lights_in_solver_units(empty_scene):
     np.testing.assert_allclose(d.emission[0], 10.0 / (math.pi * math.pi * 0.25))
     assert (d.face_sizes == 3).all()
     np.testing.assert_allclose(a.world_from_object[:, 1, 1], 2.0)
+    # Cycles' area lights are not geometry: their emitters block no light; meshes do.
+    assert not a.occludes and not d.occludes
+    assert all(m.occludes for m in ex.meshes if not m.is_light)
 
 
 def test_collection_filter_and_hidden_objects(empty_scene):

@@ -55,9 +55,11 @@ def test_add_and_mix_shaders_are_followed(empty_scene):
     assert not [w for w in scene.warnings if "material '" in w], scene.warnings
 
 
-def test_principled_specular_layer_takes_cycles_diffuse_share(empty_scene):
+def test_principled_specular_layer_shows_cycles_diffuse_share(empty_scene):
     """At roughness 0 the dielectric layer of IOR n reflects F0 = ((n−1)/(n+1))² at every
-    angle Cycles' albedo table sees, so the diffuse colour is Base · (1 − F0)."""
+    angle Cycles' albedo table sees, so the diffuse colour the bake shows is Base · (1 − F0);
+    light leaves the surface with Base, as Cycles (reflective caustics off) shades a surface
+    reached after a diffuse bounce without its specular layer."""
     mat = diffuse_material("Plastic", (0.8, 0.4, 0.2))
     p = mat.node_tree.nodes["Principled BSDF"]
     p.inputs["Specular IOR Level"].default_value = 0.5
@@ -67,8 +69,39 @@ def test_principled_specular_layer_takes_cycles_diffuse_share(empty_scene):
     before = snapshot()
     (m,) = _export().meshes
     f0 = ((1.5 - 1.0) / (1.5 + 1.0)) ** 2
-    np.testing.assert_allclose(m.reflectance[0], np.array([0.8, 0.4, 0.2]) * (1.0 - f0), rtol=1e-4)
+    np.testing.assert_allclose(m.shown_reflectance[0], np.array([0.8, 0.4, 0.2]) * (1.0 - f0), rtol=1e-4)
+    np.testing.assert_allclose(m.reflectance[0], [0.8, 0.4, 0.2], rtol=1e-6)
     assert snapshot() == before
+    assert [m.name for m in bpy.data.materials] == ["Plastic"]
+
+
+def test_textured_principled_carries_light_with_its_texture(empty_scene):
+    """A texture into a Principled BSDF with its specular layer and coat keyed: per face, the
+    bake shows Cycles' diffuse colour under the layer and light leaves with the texture's colour;
+    the user's material, its keys and the scene stay as they were."""
+    ob = _textured_plane(empty_scene)
+    mat = ob.data.materials[0]
+    nt = mat.node_tree
+    p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+    nt.links.new(nt.nodes["Image Texture"].outputs["Color"], p.inputs["Base Color"])
+    nt.links.new(p.outputs["BSDF"], nt.nodes["Material Output"].inputs["Surface"])
+    p.inputs["Roughness"].default_value = 0.0
+    p.inputs["IOR"].default_value = 1.5
+    level = p.inputs["Specular IOR Level"]
+    for f, v in ((1, 0.5), (10, 0.25)):
+        level.default_value = v
+        level.keyframe_insert("default_value", frame=f)
+    bpy.context.scene.frame_set(1)
+    before = snapshot()
+    (m,) = _export().meshes
+    f0 = ((1.5 - 1.0) / (1.5 + 1.0)) ** 2
+    texels = np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.5]])
+    np.testing.assert_allclose(m.reflectance, texels, atol=1e-4)
+    np.testing.assert_allclose(m.shown_reflectance, texels * (1.0 - f0), atol=1e-4)
+    assert snapshot() == before
+    assert level.default_value == 0.5 and level.is_linked is False
+    assert len(list(compat.action_fcurves(mat.node_tree.animation_data))) == 1
+    assert [m.name for m in bpy.data.materials] == ["Textured"]
 
 
 def _textured_plane(empty_scene) -> bpy.types.Object:

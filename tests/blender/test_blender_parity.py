@@ -38,12 +38,7 @@ QUALITY = "DEFAULT"
 
 #: Rows that miss the tolerance today, with what was measured (examples/blender/parity.py --spp 1024,
 #: add-on at DEFAULT).
-KNOWN_MISSES: dict[str, str] = {
-    "principled": (
-        "Room ratio 0.940 (1.134 against Cycles' 1.206), rug 0.940 (1.773 against 1.887), tolerance "
-        "0.053; the same room in Diffuse BSDF (area_room) is 0.990 and 0.968"
-    ),
-}
+KNOWN_MISSES: dict[str, str] = {}
 
 
 def _row_param(name: str):

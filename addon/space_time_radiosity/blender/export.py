@@ -584,6 +584,7 @@ def export_scene(context: bpy.types.Context, settings: BakeSettings) -> Exported
     for m in out.meshes:
         face = radiometry[m.name]
         m.reflectance, m.emission, m.emission_scale = face.reflectance, face.emission, face.emission_scale
+        m.shown_reflectance = face.shown
     instance_meshes = instances.meshes()
     out.meshes.extend(instance_meshes)
 

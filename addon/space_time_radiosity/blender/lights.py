@@ -116,5 +116,6 @@ def area_light_emitter(lob: bpy.types.Object, world: np.ndarray, power: np.ndarr
         world_from_object=np.ascontiguousarray(world),
         emission_scale=scale,
         is_light=True,
+        occludes=False,  # Cycles' area lights are not geometry: light passes behind them
     )
 

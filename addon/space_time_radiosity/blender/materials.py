@@ -30,7 +30,7 @@ when Cycles fails.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
 import bpy
@@ -78,6 +78,9 @@ class Radiometry:
     #: Some input is linked to a node the walker does not evaluate (a texture, an attribute…):
     #: the values may vary over a face and need Cycles on the object itself.
     varies: bool = False
+    #: A Principled BSDF's specular layer or coat is on: Cycles' diffuse colour under it (what
+    #: the bake shows) is dimmer than the one that carries light (see :func:`bake_faces`).
+    glossy_layers: bool = False
 
 
 def _follow(socket: bpy.types.NodeSocket) -> bpy.types.NodeSocket | None:
@@ -160,6 +163,9 @@ def _principled(node: bpy.types.Node, out: Radiometry) -> tuple[np.ndarray, np.n
         if s is not None and (s.is_linked or float(s.default_value) != 0.0):
             layers.append(label)
     if layers and (metallic < 1.0 and trans < 1.0):
+        out.glossy_layers = out.glossy_layers or any(
+            label in layers for label in ("a specular layer", "a coat")
+        )
         out.exact = False
         out.reasons.append("Principled BSDF with " + ", ".join(layers) + " (its diffuse share is Cycles')")
     rho = base * (1.0 - metallic) * (1.0 - trans) * alpha
@@ -303,21 +309,63 @@ def _face_means(me: bpy.types.Mesh, corners: np.ndarray) -> np.ndarray:
     return sums / np.maximum(total, 1)[:, None]
 
 
+#: Inputs of a Principled BSDF that switch on its glossy layers: Cycles leaves those layers out
+#: of a surface reached after a diffuse bounce when reflective caustics are off.
+_GLOSSY_LAYER_INPUTS = ("Specular IOR Level", "Specular", "Coat Weight")
+
+
+def _without_glossy_layers(mat: bpy.types.Material | None) -> bpy.types.Material | None:
+    """A temporary copy of ``mat`` with the specular layer and coat of every Principled BSDF of
+    its node tree off, and without its animation (so it keeps its values at the current frame)."""
+    if mat is None:
+        return None
+    cp = mat.copy()
+    for idb in (cp, cp.node_tree):
+        if idb is not None and idb.animation_data is not None:
+            idb.animation_data_clear()
+    nt = cp.node_tree
+    if nt is not None:
+        for node in nt.nodes:
+            if node.bl_idname != "ShaderNodeBsdfPrincipled":
+                continue
+            for name in _GLOSSY_LAYER_INPUTS:
+                sock = node.inputs.get(name)
+                if sock is None:
+                    continue
+                for link in list(sock.links):
+                    nt.links.remove(link)
+                sock.default_value = 0.0
+    return cp
+
+
 def bake_faces(
-    context: bpy.types.Context, depsgraph: bpy.types.Depsgraph, items: Sequence[BakeItem]
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Per-polygon diffuse colour and emitted radiance of ``items`` as Cycles shades them.
+    context: bpy.types.Context,
+    depsgraph: bpy.types.Depsgraph,
+    items: Sequence[BakeItem],
+    carried: Collection[str] = (),
+) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """Per-polygon diffuse colour and emitted radiance of ``items`` as Cycles shades them, and
+    for the items named in ``carried`` the diffuse colour that carries light.
 
     An item without an evaluated object is one material on a unit quad (for a material that is
-    the same everywhere; one polygon).  Bakes Cycles' DIFFUSE (colour only) and EMIT passes to a corner colour attribute of a
-    temporary copy of each evaluated mesh (same polygons, same material indices, the user's
-    materials, placed where the object is so object-space textures agree), one sample, and
-    averages the corners of each polygon.  Raises ``RuntimeError`` (with Cycles' message) if
-    the bake fails; the .blend is left as it was either way.
+    the same everywhere; one polygon).  Bakes Cycles' DIFFUSE (colour only) and EMIT passes to
+    a corner colour attribute of a temporary copy of each evaluated mesh (same polygons, same
+    material indices, the user's materials, placed where the object is so object-space
+    textures agree), one sample, and averages the corners of each polygon.  Raises
+    ``RuntimeError`` (with Cycles' message) if the bake fails; the .blend is left as it was
+    either way.
+
+    The colour that carries light is a second DIFFUSE COLOR pass with temporary copies of the
+    materials whose Principled BSDFs have their specular layer and coat off.  Cycles shades a
+    surface the bake looks at with the diffuse colour under its specular layer, which that
+    layer dims by its albedo along the normal (0.963 × Base Color for Blender's default
+    Principled BSDF), and a surface reached after a diffuse bounce, with reflective caustics
+    off, without that layer: with Base Color.
     """
     scene = context.scene
     view_layer = context.view_layer
     temps: list[tuple[BakeItem, bpy.types.Object, bpy.types.Mesh]] = []
+    copies: dict[int, bpy.types.Material | None] = {}
     saved_selection = [ob for ob in view_layer.objects if ob.select_get(view_layer=view_layer)]
     saved_active = view_layer.objects.active
     saved = {
@@ -326,7 +374,7 @@ def bake_faces(
         "target": scene.render.bake.target,
         "use_selected_to_active": scene.render.bake.use_selected_to_active,
     }
-    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    out: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray | None]] = {}
     try:
         for item in items:
             if item.ob_eval is None:
@@ -353,8 +401,8 @@ def bake_faces(
         scene.render.engine = "CYCLES"
         scene.cycles.samples = 1
         scene.render.bake.use_selected_to_active = False
-        results: dict[str, list[np.ndarray]] = {item.name: [] for item, _, _ in temps}
-        for kind, passes in (("DIFFUSE", {"COLOR"}), ("EMIT", set())):
+
+        def bake(kind: str, passes: set[str]) -> dict[str, np.ndarray]:
             kwargs = {"type": kind, "target": "VERTEX_COLORS", "use_selected_to_active": False}
             if passes:
                 kwargs["pass_filter"] = passes
@@ -362,14 +410,32 @@ def bake_faces(
                 scene=scene, view_layer=view_layer, active_object=temps[0][1], selected_objects=[t[1] for t in temps]
             ):
                 bpy.ops.object.bake(**kwargs)
+            return {item.name: _face_means(me, _corner_colours(me)) for item, _, me in temps}
+
+        shown = bake("DIFFUSE", {"COLOR"})
+        emitted = bake("EMIT", set())
+        light: dict[str, np.ndarray] = {}
+        if any(item.name in carried for item, _, _ in temps):
             for item, _, me in temps:
-                results[item.name].append(_face_means(me, _corner_colours(me)))
-        for name, (rho, emit) in results.items():
-            out[name] = (np.clip(rho, 0.0, MAX_REFLECTANCE), np.maximum(emit, 0.0))
+                if item.name not in carried:
+                    continue
+                for i, m in enumerate(item.materials):
+                    key = 0 if m is None else m.as_pointer()
+                    if key not in copies:
+                        copies[key] = _without_glossy_layers(m)
+                    me.materials[i] = copies[key]
+            light = bake("DIFFUSE", {"COLOR"})
+        for item, _, _ in temps:
+            rho = np.clip(shown[item.name], 0.0, MAX_REFLECTANCE)
+            rho_t = np.clip(light[item.name], 0.0, MAX_REFLECTANCE) if item.name in carried else None
+            out[item.name] = (rho, np.maximum(emitted[item.name], 0.0), rho_t)
     finally:
         for _, ob, me in temps:
             bpy.data.objects.remove(ob)
             bpy.data.meshes.remove(me)
+        for cp in copies.values():
+            if cp is not None:
+                bpy.data.materials.remove(cp)
         for ob in saved_selection:
             try:
                 ob.select_set(True, view_layer=view_layer)
@@ -406,11 +472,15 @@ class ObjectMaterials:
 
 @dataclass
 class FaceRadiometry:
-    """What the solver gets for one object: ρ and Lₑ per face, and Lₑ's factor per frame."""
+    """What the solver gets for one object: ρ and Lₑ per face, Lₑ's factor per frame, and the
+    reflectance the bake shows where it is not ρ."""
 
     reflectance: np.ndarray
     emission: np.ndarray
     emission_scale: np.ndarray | None
+    #: The reflectance the bake shows, where it differs from ``reflectance`` (which carries
+    #: light): the diffuse colour under a specular layer or coat. ``None`` where they agree.
+    shown: np.ndarray | None = None
 
 
 def _key(mat: bpy.types.Material | None) -> int:
@@ -463,6 +533,9 @@ class MaterialTracker:
         self.animated = [k for k, m in self.unique.items() if is_animated(m)]
         self.samples = np.zeros((frame_count, len(self.animated), 2, 3))
         self.baked: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        # The reflectance that carries light, where it is not the one shown (a glossy layer).
+        self.transport: dict[int, np.ndarray] = {}
+        self.baked_transport: dict[str, np.ndarray] = {}
         textured = sorted({_label(self.unique[k]) + ": " + r.reasons[0] for k, r in self.ref.items() if r.varies})
         # Cycles on the object itself where a material may vary over a face; on one quad per
         # material where it is constant but only Cycles knows its value (a specular layer).
@@ -471,19 +544,32 @@ class MaterialTracker:
         items = [BakeItem(o.name, o.ob_eval, o.slots, o.material_index) for o in need]
         items += [BakeItem(f"\0material:{k}", None, [self.unique[k]], np.zeros(1, np.int32)) for k in proxies]
         if items:
+            # The colour that carries light, where a glossy layer dims the one shown.
+            layered = {k for k, r in self.ref.items() if r.glossy_layers}
+            proxy_key = {f"\0material:{k}": k for k in proxies}
+            carried = {
+                it.name
+                for it in items
+                if proxy_key.get(it.name) in layered or any(_key(m) in layered for m in it.materials)
+            }
             try:
-                baked = bake_faces(context, depsgraph, items)
+                baked = bake_faces(context, depsgraph, items, carried)
             except (RuntimeError, TypeError) as exc:
                 names = ", ".join(f"'{o.name}'" for o in need) or ", ".join(_label(self.unique[k]) for k in proxies)
                 warnings.append(
                     f"Cycles could not evaluate the materials of {names} ({exc}); their constant node values are used"
                 )
                 baked = {}
-            for k in proxies:
-                value = baked.pop(f"\0material:{k}", None)
-                if value is not None:
-                    self.value[k] = (value[0][0], value[1][0])
-            self.baked = baked
+            for name, (rho, emit, rho_t) in baked.items():
+                k = proxy_key.get(name)
+                if k is not None:
+                    self.value[k] = (rho[0], emit[0])
+                    if rho_t is not None:
+                        self.transport[k] = rho_t[0]
+                else:
+                    self.baked[name] = (rho, emit)
+                    if rho_t is not None:
+                        self.baked_transport[name] = rho_t
         for line in textured:
             warnings.append(f"{line}: evaluated by Cycles at frame {self.ref_frame}, averaged over each face")
 
@@ -507,9 +593,11 @@ class MaterialTracker:
             if o.name in self.baked:
                 rho_poly, emit_poly = self.baked[o.name]
                 rho = rho_poly[o.face_polygons]
+                rho_t = self.baked_transport.get(o.name, rho_poly)[o.face_polygons]
                 emit_ref = emit_poly[o.face_polygons]
             else:
                 rho = np.array([self.value[k][0] for k in keys])[face_slot]
+                rho_t = np.array([self.transport.get(k, self.value[k][0]) for k in keys])[face_slot]
                 emit_ref = np.array([self.value[k][1] for k in keys])[face_slot]
             # Per slot and frame: the factor on the reference emission, per channel.
             factors = np.ones((n, len(slots), 3))
@@ -538,7 +626,12 @@ class MaterialTracker:
             emission = emit_ref
             if moving:
                 emission, scale = self._factor(o, emit_ref, face_slot, factors)
-            out[o.name] = FaceRadiometry(np.clip(rho, 0.0, MAX_REFLECTANCE), np.maximum(emission, 0.0), scale)
+            rho = np.clip(rho, 0.0, MAX_REFLECTANCE)
+            # Light is carried with rho_t; where it has none of a channel the bake shows, the
+            # shown colour carries it too (the solver needs ρ > 0 wherever ρ_shown is).
+            rho_t = np.where((rho_t > 0.0) | (rho == 0.0), np.clip(rho_t, 0.0, MAX_REFLECTANCE), rho)
+            shown = None if np.array_equal(rho_t, rho) else rho
+            out[o.name] = FaceRadiometry(rho_t, np.maximum(emission, 0.0), scale, shown)
         return out
 
     def _factor(

@@ -37,7 +37,11 @@ class ExportedMesh:
         name: Blender object name (errors and results are keyed by it).
         vertices: (V, 3) float64 object-space positions.
         layout: solver faces and their loop map (``None`` for area-light emitters).
-        reflectance: (F, 3) diffuse reflectance per solver face, in [0, 0.999].
+        reflectance: (F, 3) diffuse reflectance per solver face, in [0, 0.999]: what carries
+            light between surfaces.
+        shown_reflectance: (F, 3) the reflectance the bake shows, where it differs from
+            ``reflectance`` (a Principled BSDF's diffuse colour under its specular layer), or
+            ``None``; 0 wherever ``reflectance`` is.
         emission: (F, 3) emitted radiance per solver face.
         world_from_object: (N, 4, 4) row-major transform per frame.
         emission_scale: (N,) per-frame factor on ``emission``, or ``None``.
@@ -46,6 +50,8 @@ class ExportedMesh:
         is_light: True for an area light's emitter (no bake-back).
         occluder_only: True for geometry that occludes and reflects but cannot hold a bake
             (no bake-back, no lightmap); its faces are still solved.
+        occludes: False for an emitter that blocks no light (an area light: in Cycles it is not
+            geometry, and light passes behind it).
     """
 
     name: str
@@ -57,10 +63,12 @@ class ExportedMesh:
     world_from_object: np.ndarray
     layout: FaceLayout | None = None
     emission_scale: np.ndarray | None = None
+    shown_reflectance: np.ndarray | None = None
     two_sided: bool = False
     flip_normals: bool = False
     is_light: bool = False
     occluder_only: bool = False
+    occludes: bool = True
 
     @property
     def baked(self) -> bool:
@@ -171,6 +179,10 @@ def build_solver_scene(exported: ExportedScene, sthr: ModuleType) -> tuple[Any, 
             else np.ascontiguousarray(m.emission_scale, dtype=np.float64),
             two_sided=m.two_sided,
             flip_normals=m.flip_normals,
+            shown_reflectance=None
+            if m.shown_reflectance is None
+            else np.ascontiguousarray(m.shown_reflectance, dtype=np.float64),
+            occludes=m.occludes,
         )
         if m.baked:
             indices[m.name] = int(index)

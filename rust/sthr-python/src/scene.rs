@@ -70,8 +70,10 @@ fn probe_object() -> sthr::Object {
             [0.0, 0.0, 1.0, 0.0],
             [0.0, 0.0, 0.0, 1.0],
         ]],
+        shown_reflectance: Vec::new(),
         two_sided: false,
         flip_normals: false,
+        occludes: true,
     }
 }
 
@@ -124,13 +126,16 @@ impl PyScene {
     /// reaches it (the corner output is the front's radiance plus what the back reflects);
     /// ``flip_normals`` makes one-sided
     /// faces receive and emit on their back (a mirroring transform, a negative determinant,
-    /// reverses that again, as Blender keeps a mirrored object's normals outward). Any
-    /// array-like is accepted.
+    /// reverses that again, as Blender keeps a mirrored object's normals outward);
+    /// ``shown_reflectance`` None or (F, 3) / (3,): the reflectance the output shows, where it
+    /// differs from the one that carries light (``sthr::Object::shown_reflectance``);
+    /// ``occludes=False`` for an object that lights and reflects but blocks no light (the
+    /// emitter standing for a Blender area light). Any array-like is accepted.
     /// Raises ``InvalidSceneError`` (bad shape, NaN, bad face, reflectance outside [0, 1), bad
     /// transform, wrong number of frames) or ``TypeError`` (not numeric), naming the object.
     #[pyo3(signature = (name, vertices, face_sizes, face_indices, reflectance, emission,
                         world_from_object, emission_scale = None, two_sided = false,
-                        flip_normals = false))]
+                        flip_normals = false, shown_reflectance = None, occludes = true))]
     fn add_object(
         &self,
         py: Python<'_>,
@@ -144,6 +149,8 @@ impl PyScene {
         emission_scale: Option<&Bound<'_, PyAny>>,
         two_sided: bool,
         flip_normals: bool,
+        shown_reflectance: Option<&Bound<'_, PyAny>>,
+        occludes: bool,
     ) -> PyResult<usize> {
         let owner = format!("object '{name}'");
         let positions = rows3(vertices, &owner, "vertices", false)?;
@@ -152,6 +159,10 @@ impl PyScene {
         let faces = face_sizes.len();
         let reflectance = face_rgb(reflectance, &owner, "reflectance", faces)?;
         let emission = face_rgb(emission, &owner, "emission", faces)?;
+        let shown_reflectance = match shown_reflectance {
+            Some(s) if !s.is_none() => face_rgb(s, &owner, "shown_reflectance", faces)?,
+            _ => Vec::new(),
+        };
         let world_from_object = matrices(world_from_object, &owner, "world_from_object")?;
         let emission_scale = match emission_scale {
             Some(s) if !s.is_none() => scalar_track(s, &owner, "emission_scale")?,
@@ -165,11 +176,13 @@ impl PyScene {
                 face_indices,
             },
             reflectance,
+            shown_reflectance,
             emission,
             emission_scale,
             world_from_object,
             two_sided,
             flip_normals,
+            occludes,
         };
         // Check the object on its own now, so that the error points at this call; an object
         // whose faces all have zero area is accepted here and reported by validate()/solve().

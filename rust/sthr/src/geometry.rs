@@ -160,8 +160,10 @@ pub struct Patch {
     pub corners: [DVec3; 4],
     /// Number of corners, 3 or 4.
     pub n: u8,
-    /// Diffuse reflectance per channel.
+    /// Diffuse reflectance per channel: what carries light.
     pub rho: [f64; 3],
+    /// Reflectance the output shows per channel ([`crate::scene::Object::shown_reflectance`]).
+    pub shown: [f64; 3],
     /// Emitted radiance per channel (before the object's emission scale).
     pub emission: [f64; 3],
     /// Emits and receives on both sides.

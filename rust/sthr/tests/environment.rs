@@ -117,13 +117,8 @@ fn open_plane_follows_an_animated_sky() {
     }
     let mut with_sun = scene.clone();
     with_sun.lights[0] = Light {
-        name: "sun".into(),
-        radius: 0.0,
-        kind: LightKind::Sun,
-        position: Vec::new(),
-        direction: vec![[0.0, 0.0, -1.0]],
-        color: vec![[1.0; 3]],
         intensity: intensity.iter().map(|v| PI * v).collect(),
+        ..Light::sun("sun", [0.0, 0.0, -1.0], 0.0)
     };
     let settings = Settings::default();
     let a = solve(&scene, &settings, &Progress::new()).expect("solve");

@@ -50,6 +50,51 @@ fn closed_box_is_uniform() {
     }
 }
 
+/// A closed box whose walls carry light with ρ = 0.6 and show ρ_shown (the Principled BSDF's
+/// diffuse colour under its specular layer, `Object::shown_reflectance`): B = Lₑ/(1−ρ) and
+/// H = B everywhere, so the bake shows Lₑ + ρ_shown·Lₑ/(1−ρ) at every corner and point, with
+/// and without the final gather, and the solve itself is the one without ρ_shown (the same
+/// root coefficients, bit for bit). Tolerance as in `closed_box_is_uniform`.
+#[test]
+fn closed_box_shows_its_shown_reflectance() {
+    let (rho, shown) = (0.6, [0.6 * 0.9626, 0.3, 0.0]);
+    for final_gather in [false, true] {
+        let settings = Settings {
+            tolerance: 1e-6,
+            final_gather,
+            ..Settings::default()
+        };
+        let plain = run(&scenes::closed_box(rho, 1.0), &settings);
+        let mut scene = scenes::closed_box(rho, 1.0);
+        let faces = scene.objects[0].reflectance.len();
+        scene.objects[0].shown_reflectance = vec![shown; faces];
+        let sol = run(&scene, &settings);
+        for f in 0..faces {
+            assert_eq!(sol.root_coefficients(0, f), plain.root_coefficients(0, f));
+        }
+        let expect: [f64; 3] = std::array::from_fn(|c| 1.0 + shown[c] / (1.0 - rho));
+        let corners = sol.corner_radiance(0);
+        for (i, v) in corners.iter().enumerate() {
+            let want = expect[i % 3];
+            assert!(
+                ((f64::from(*v) - want) / want).abs() < 1e-3,
+                "final gather {final_gather}: corner value {i} {v} vs {want}"
+            );
+        }
+        for face in 0..faces {
+            let l = sol.radiance_at(0, face, [0.3, 0.7], 0);
+            for c in 0..3 {
+                assert!(
+                    ((l[c] - expect[c]) / expect[c]).abs() < 1e-3,
+                    "face {face} channel {c}: {} vs {}",
+                    l[c],
+                    expect[c]
+                );
+            }
+        }
+    }
+}
+
 /// B̄(t) = Ē(t)/(1−ρ) at every frame with a box moving inside a closed emitting room
 /// (theory §1.7). Reciprocity and summation hold link by link except through the shadow-ray
 /// visibility fraction, whose error the oracle keeps below ε·scale per link; the mean of those
@@ -414,6 +459,22 @@ fn bad_input_gives_typed_errors() {
         }
         other => panic!("{:?}", other.err()),
     }
+    // A shown reflectance where the face carries no light of that channel names the face; one
+    // per face or none.
+    let mut scene = scenes::closed_box(0.5, 1.0);
+    scene.objects[0].reflectance[2] = [0.5, 0.0, 0.5];
+    scene.objects[0].shown_reflectance = vec![[0.4; 3]; 6];
+    match solve(&scene, &s, &p) {
+        Err(e @ Error::InvalidMaterial { face: 2, .. }) => {
+            assert!(e.to_string().contains("shown reflectance"), "{e}")
+        }
+        other => panic!("{:?}", other.err()),
+    }
+    scene.objects[0].shown_reflectance.pop();
+    assert!(matches!(
+        solve(&scene, &s, &p),
+        Err(Error::MismatchedArrays { .. })
+    ));
     // A mesh whose only face has zero area: nothing left to solve.
     let mut scene = Scene::new(1, 1, 24.0);
     scene.add_object(
@@ -634,4 +695,51 @@ fn compare_clustering(scene: &sthr::Scene) -> Solution {
     assert!((ratio - 1.0).abs() < eps, "total radiance ratio {ratio}");
     assert!(b.stats().links < a.stats().links);
     b
+}
+
+/// An object that blocks no light (`Object::occludes = false`, the add-on's emitter for a
+/// Blender area light): a plane (ρ = 0.5) under a sun of irradiance π through such a quad
+/// gets ρ·E/π = 0.5 at every corner, as without the quad, and 0 when the quad occludes; the
+/// scene file writes the flag only when it is off.
+#[test]
+fn an_object_that_does_not_occlude_lets_light_pass() {
+    use sthr::scene::Light;
+    let plane = |occludes: bool| {
+        let mut scene = Scene::new(1, 1, 24.0);
+        scene.add_object(
+            "plane",
+            unit_square(0.0, true),
+            [0.5; 3],
+            [0.0; 3],
+            vec![IDENTITY],
+        );
+        scene.add_object(
+            "light",
+            quad_mesh([
+                [-1.0, -1.0, 1.0],
+                [2.0, -1.0, 1.0],
+                [2.0, 2.0, 1.0],
+                [-1.0, 2.0, 1.0],
+            ]),
+            [0.0; 3],
+            [0.0; 3],
+            vec![IDENTITY],
+        );
+        scene.objects[1].occludes = occludes;
+        scene.add_light(Light::sun("sun", [0.0, 0.0, -1.0], std::f64::consts::PI));
+        scene
+    };
+    for (occludes, want) in [(false, 0.5), (true, 0.0)] {
+        let scene = plane(occludes);
+        let json = scene.to_json();
+        assert_eq!(json.contains("\"occludes\""), !occludes, "{json}");
+        assert_eq!(Scene::from_json(&json).expect("reads back"), scene);
+        let sol = run(&scene, &Settings::default());
+        for v in sol.corner_radiance(0) {
+            assert!(
+                (f64::from(*v) - want).abs() < 1e-9,
+                "occludes {occludes}: {v}"
+            );
+        }
+    }
 }

@@ -121,6 +121,24 @@ fn shown_backs(
         .collect()
 }
 
+/// What the bake shows of radiance `b` of `patch` at time t: Lₑ + ρ_shown·H with
+/// H = (B − Lₑ)/ρ per channel ([`crate::scene::Object::shown_reflectance`]); `b` itself where
+/// the two reflectances agree or ρ is 0.
+fn shown_radiance(tr: &crate::transport::Transport, patch: u32, t: f64, b: [f64; 3]) -> [f64; 3] {
+    let p = &tr.patches[patch as usize];
+    if p.shown == p.rho {
+        return b;
+    }
+    let e = tr.emission_at(patch, t);
+    std::array::from_fn(|c| {
+        if p.rho[c] > 0.0 {
+            e[c] + p.shown[c] * (b[c] - e[c]) / p.rho[c]
+        } else {
+            b[c]
+        }
+    })
+}
+
 const TRI_CORNERS: [[f64; 2]; 3] = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
 const QUAD_CORNERS: [[f64; 2]; 4] = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]];
 
@@ -239,7 +257,9 @@ impl Solution {
             return [0.0; 3];
         }
         let part = self.part_for(frame);
-        self.leaf_value(part, patch, uv, self.frames.time(frame)).0
+        let t = self.frames.time(frame);
+        let b = self.leaf_value(part, patch, uv, t).0;
+        shown_radiance(&part.transport, patch, t, b)
     }
 
     /// Time coefficients (per channel, L of them) of the root element of (object, face): the

@@ -74,6 +74,7 @@ impl Solution {
                     && pb != u32::MAX
                     && normals[fa].dot(normals[fb]) >= 1.0 - 1e-9
                     && obj.reflectance[fa] == obj.reflectance[fb]
+                    && obj.shown(fa) == obj.shown(fb)
                     && obj.emission[fa] == obj.emission[fb]
                     && two_sided(pa) == two_sided(pb)
             };
@@ -148,10 +149,11 @@ impl Solution {
                     let mut neg = 0u64;
                     for (s, nb) in neighbours.iter().enumerate() {
                         let f = slots[s].0;
-                        let (rho, e) = (obj.reflectance[f], emitted(f));
+                        let (rho, shown, e) = (obj.reflectance[f], obj.shown(f), emitted(f));
                         for c in 0..3 {
                             // B = Lₑ + ρ·H: the irradiance term H is continuous across
-                            // faces of different materials, Lₑ and ρ are not.
+                            // faces of different materials, Lₑ and ρ are not. The bake
+                            // shows Lₑ + ρ_shown·H (`Object::shown_reflectance`).
                             let v = if rho[c] > 0.0 {
                                 let mut acc = 0.0;
                                 let mut w = 0.0;
@@ -165,7 +167,7 @@ impl Solution {
                                     }
                                 }
                                 let h = if w > 0.0 { acc / w } else { 0.0 };
-                                e[c] + rho[c] * h
+                                e[c] + shown[c] * h
                             } else {
                                 raw[s].0[c]
                             };

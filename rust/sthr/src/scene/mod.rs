@@ -68,8 +68,17 @@ pub struct Object {
     pub name: String,
     /// Geometry in object space.
     pub mesh: Mesh,
-    /// Diffuse reflectance ρ per face, RGB in [0, 1).
+    /// Diffuse reflectance ρ per face, RGB in [0, 1): what carries light between surfaces.
     pub reflectance: Vec<[f64; 3]>,
+    /// Reflectance the bake shows per face, ρ_shown, RGB in [0, 1) (empty = `reflectance`).
+    /// A face's output is Lₑ + ρ_shown·H, H the irradiance term of B = Lₑ + ρ·H, while light
+    /// leaves it with ρ. Cycles shades a surface seen by the bake (along its normal) with the
+    /// diffuse colour under its specular layer, which that layer dims (0.963 × Base Color for
+    /// Blender's default Principled BSDF), and a surface reached after a diffuse bounce, with
+    /// caustics off, with the diffuse colour alone (Base Color): the add-on gives the first
+    /// here and the second as ρ (docs/fidelity.md). Where ρ is 0 for a channel, ρ_shown is too.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shown_reflectance: Vec<[f64; 3]>,
     /// Emitted radiance Lₑ per face, RGB, ≥ 0 (W·sr⁻¹·m⁻²).
     pub emission: Vec<[f64; 3]>,
     /// Optional per-frame multiplier of `emission` (empty = 1).
@@ -88,9 +97,32 @@ pub struct Object {
     /// winding were reversed): a closed room modelled with outward normals, lit from inside.
     #[serde(default)]
     pub flip_normals: bool,
+    /// The object blocks light (default). A Blender area light is not geometry: it lights the
+    /// scene, and light passes behind it, so the add-on's emitter for it occludes nothing.
+    #[serde(default = "occludes_by_default", skip_serializing_if = "is_true")]
+    pub occludes: bool,
+}
+
+fn occludes_by_default() -> bool {
+    true
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 impl Object {
+    /// ρ_shown of face `fi` ([`Object::shown_reflectance`], else its reflectance).
+    #[must_use]
+    pub fn shown(&self, fi: usize) -> [f64; 3] {
+        self.shown_reflectance
+            .get(fi)
+            .or_else(|| self.reflectance.get(fi))
+            .copied()
+            .unwrap_or([0.0; 3])
+    }
+
     /// Whether `world_from_object` mirrors the object (a negative determinant, such as a
     /// scale of (−1, 1, 1)). The handedness is the same at every frame of a valid scene.
     #[must_use]
@@ -175,6 +207,23 @@ pub struct Light {
     /// ([`crate::transport`]'s soft shadow rays). 0 (the default): a point.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub radius: f64,
+}
+
+impl Light {
+    /// A white sun shining along `direction` with irradiance `intensity` (W/m²) on a plane
+    /// facing it, constant over the clip.
+    #[must_use]
+    pub fn sun(name: impl Into<String>, direction: [f64; 3], intensity: f64) -> Light {
+        Light {
+            name: name.into(),
+            kind: LightKind::Sun,
+            position: Vec::new(),
+            direction: vec![direction],
+            color: vec![[1.0; 3]],
+            intensity: vec![intensity],
+            radius: 0.0,
+        }
+    }
 }
 
 #[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
@@ -296,8 +345,10 @@ impl Scene {
             emission: vec![emission; n],
             emission_scale: Vec::new(),
             world_from_object,
+            shown_reflectance: Vec::new(),
             two_sided: false,
             flip_normals: false,
+            occludes: true,
         });
         self.objects.len() - 1
     }

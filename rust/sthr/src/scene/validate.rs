@@ -212,6 +212,16 @@ pub(super) fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
             reason: format!("{} faces but {} reflectances", nf, obj.reflectance.len()),
         });
     }
+    if !obj.shown_reflectance.is_empty() && obj.shown_reflectance.len() != nf {
+        return Err(Error::MismatchedArrays {
+            object: name.clone(),
+            reason: format!(
+                "{} faces but {} shown reflectances",
+                nf,
+                obj.shown_reflectance.len()
+            ),
+        });
+    }
     if obj.emission.len() != nf {
         return Err(Error::MismatchedArrays {
             object: name.clone(),
@@ -258,6 +268,23 @@ pub(super) fn validate_object(obj: &Object, fr: FrameRange) -> Result<()> {
                 face: fi,
                 reason: format!("reflectance {rho:?} must lie in [0, 1) per channel"),
             });
+        }
+        if let Some(&shown) = obj.shown_reflectance.get(fi) {
+            let ok = (0..3).all(|c| {
+                shown[c].is_finite()
+                    && (0.0..1.0).contains(&shown[c])
+                    && (rho[c] > 0.0 || shown[c] == 0.0)
+            });
+            if !ok {
+                return Err(Error::InvalidMaterial {
+                    object: name.clone(),
+                    face: fi,
+                    reason: format!(
+                        "shown reflectance {shown:?} must lie in [0, 1) per channel, and be 0 \
+                         where the reflectance {rho:?} is"
+                    ),
+                });
+            }
         }
         let le = obj.emission[fi];
         if !le.iter().all(|v| v.is_finite() && *v >= 0.0) {

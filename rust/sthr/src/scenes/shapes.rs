@@ -336,8 +336,10 @@ impl MeshBuilder {
             emission: vec![le; n],
             emission_scale: Vec::new(),
             world_from_object,
+            shown_reflectance: Vec::new(),
             two_sided: false,
             flip_normals: false,
+            occludes: true,
         }
     }
 }

@@ -149,6 +149,7 @@ impl Transport {
                     corners,
                     n: n as u8,
                     rho: obj.reflectance[fi],
+                    shown: obj.shown(fi),
                     emission: obj.emission[fi],
                     two_sided: false,
                     flipped: obj.front_reversed(),
@@ -179,7 +180,13 @@ impl Transport {
             });
         }
         let far = 4.0 * (all_hi - all_lo).length().max(1.0);
-        let visibility = SceneVisibility::new(&patches, motions.clone(), scene.objects.len());
+        // Objects that block nothing (`Object::occludes`) have no faces to hit.
+        let blocking: Vec<Patch> = patches
+            .iter()
+            .filter(|p| scene.objects[p.object as usize].occludes)
+            .cloned()
+            .collect();
+        let visibility = SceneVisibility::new(&blocking, motions.clone(), scene.objects.len());
         // Swept boxes per dyadic interval for moving objects (bottom-up unions).
         let swept = objects
             .iter()

@@ -574,6 +574,7 @@ mod tests {
             corners: quad(z),
             n: 4,
             rho: [0.5; 3],
+            shown: [0.5; 3],
             emission: [0.0; 3],
             two_sided: false,
             flipped: false,
