@@ -290,3 +290,72 @@ fn batch_sampling_matches_point_by_point() {
         assert!(one.iter().any(|v| v[0] > 0.0));
     }
 }
+
+/// A vertex inside a flat surface is gathered at the vertex itself, as Cycles bakes a vertex:
+/// the centre of a floor of 2 × 2 quads (ρ = 0.5) under a uniform square lamp [−1, 1]² 1 m up
+/// (Lₑ = 1), with a black blocker 1 cm above the floor over x < 0 whose edge passes over the
+/// centre. Every shadow ray from the centre to the lamp's x < 0 half crosses the blocker, every
+/// one to the x > 0 half passes (the visibility points are symmetric about x = 0), so each of the
+/// four corners there reads ρ·Lₑ·F·½, F = 4·F_corner(1, 1, 1), to Lambert's contour
+/// integral's accuracy. Read 1 % of the way into whichever face came first, it took that face's
+/// light, lit or shadowed.
+#[test]
+fn a_vertex_inside_a_flat_surface_is_gathered_at_the_vertex() {
+    use sthr::scenes::{grid_mesh, quad_mesh};
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "floor",
+        grid_mesh(
+            [
+                [-1.0, -1.0, 0.0],
+                [1.0, -1.0, 0.0],
+                [1.0, 1.0, 0.0],
+                [-1.0, 1.0, 0.0],
+            ],
+            2,
+        ),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "lamp",
+        quad_mesh([
+            [-1.0, -1.0, 1.0],
+            [-1.0, 1.0, 1.0],
+            [1.0, 1.0, 1.0],
+            [1.0, -1.0, 1.0],
+        ]),
+        [0.0; 3],
+        [1.0; 3],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "blocker",
+        quad_mesh([
+            [-50.0, -50.0, 0.01],
+            [0.0, -50.0, 0.01],
+            [0.0, 50.0, 0.01],
+            [-50.0, 50.0, 0.01],
+        ]),
+        [0.0; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let settings = Settings {
+        final_gather: true,
+        ..Settings::default()
+    };
+    let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+    let want = 0.5 * 4.0 * corner_factor(1.0, 1.0, 1.0) * 0.5;
+    let mesh = &scene.objects[0].mesh;
+    let radiance = sol.corner_radiance(0);
+    let centre: Vec<f64> = (0..mesh.face_indices.len())
+        .filter(|&k| mesh.positions[mesh.face_indices[k] as usize] == [0.0, 0.0, 0.0])
+        .map(|k| f64::from(radiance[3 * k]))
+        .collect();
+    assert_eq!(centre.len(), 4);
+    for v in centre {
+        assert!((v - want).abs() < 1e-6 * want, "{v} vs {want}");
+    }
+}

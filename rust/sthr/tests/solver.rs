@@ -83,7 +83,13 @@ fn closed_box_shows_its_shown_reflectance() {
         }
         for face in 0..faces {
             let l = sol.radiance_at(0, face, [0.3, 0.7], 0);
+            let g = sol.output_at(0, face, [0.3, 0.7], 0);
+            assert_eq!(
+                sol.gathered_at(0, face, [0.3, 0.7], 0).is_some(),
+                final_gather
+            );
             for c in 0..3 {
+                assert!(((g[c] - expect[c]) / expect[c]).abs() < 1e-3, "{g:?}");
                 assert!(
                     ((l[c] - expect[c]) / expect[c]).abs() < 1e-3,
                     "face {face} channel {c}: {} vs {}",

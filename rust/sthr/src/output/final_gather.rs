@@ -267,7 +267,11 @@ impl Solution {
         uv: [f64; 2],
         frames: &[usize],
     ) -> Option<Vec<[f64; 3]>> {
-        self.gathered_frames_with(object, face, uv, frames, None)
+        let mut out = self.gathered_frames_with(object, face, uv, frames, None)?;
+        for (v, &f) in out.iter_mut().zip(frames) {
+            *v = self.shown_at(object, face, uv, f, *v);
+        }
+        Some(out)
     }
 
     /// [`Self::gathered_frames`] with, optionally, each frame's root radiance per patch
@@ -358,7 +362,9 @@ impl Solution {
                     frames
                         .iter()
                         .map(|&f| match gathered.as_mut() {
-                            Some(g) if f < self.frames.count => g.next().unwrap_or([0.0; 3]),
+                            Some(g) if f < self.frames.count => {
+                                self.shown_at(o, face, uv, f, g.next().unwrap_or([0.0; 3]))
+                            }
                             _ => self.radiance_at(o, face, uv, f),
                         })
                         .collect()

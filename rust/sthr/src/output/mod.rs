@@ -262,6 +262,27 @@ impl Solution {
         shown_radiance(&part.transport, patch, t, b)
     }
 
+    /// What the bake shows of radiance `b` at face parameters `uv` of (object, face) at frame
+    /// index `frame` ([`crate::scene::Object::shown_reflectance`]); `b` for skipped faces.
+    pub(super) fn shown_at(
+        &self,
+        object: usize,
+        face: usize,
+        uv: [f64; 2],
+        frame: usize,
+        b: [f64; 3],
+    ) -> [f64; 3] {
+        match self.locate(object, face, uv) {
+            Some((patch, _)) if frame < self.frames.count => shown_radiance(
+                &self.part_for(frame).transport,
+                patch,
+                self.frames.time(frame),
+                b,
+            ),
+            _ => b,
+        }
+    }
+
     /// Time coefficients (per channel, L of them) of the root element of (object, face): the
     /// projection of its radiance over the whole animation (space-time solves only; `None` for
     /// skipped faces or frame-by-frame solutions).

@@ -19,7 +19,9 @@ impl Solution {
             let mut slots: Vec<(usize, [f64; 2], u32)> =
                 Vec::with_capacity(mesh.face_indices.len());
             let mut offset = 0usize;
+            let mut face_start = Vec::with_capacity(mesh.face_sizes.len());
             for (fi, &n) in mesh.face_sizes.iter().enumerate() {
+                face_start.push(offset);
                 for c in 0..n as usize {
                     let uv = if n == 3 {
                         TRI_CORNERS[c]
@@ -87,6 +89,31 @@ impl Solution {
                         .unwrap_or(s)
                 })
                 .collect();
+            // A first corner whose coincident corners go all the way round their vertex (corner
+            // angles summing to 2π: a vertex inside one flat surface) is gathered at the vertex
+            // itself, as Cycles bakes a vertex: there no neighbouring face is out of the plane
+            // for shadow rays to graze. Elsewhere (an edge, a crease, a material border) it is
+            // gathered 1 % of the way into its own face.
+            let angle = |s: usize| {
+                let (f, _, v) = slots[s];
+                let start = face_start[f];
+                let n = mesh.face_sizes[f] as usize;
+                let c = (0..n)
+                    .find(|&c| mesh.face_indices[start + c] == v)
+                    .unwrap_or(0);
+                let at = |k: usize| {
+                    glam::DVec3::from(mesh.positions[mesh.face_indices[start + k % n] as usize])
+                };
+                (at(c + n - 1) - at(c)).angle_between(at(c + 1) - at(c))
+            };
+            let mut round = vec![0.0f64; slots.len()];
+            for s in 0..slots.len() {
+                round[first[s]] += angle(s);
+            }
+            let at_vertex: Vec<bool> = round
+                .iter()
+                .map(|a| (a - std::f64::consts::TAU).abs() < 1e-6)
+                .collect();
             let this = &*self;
             // The final gather, point by point over every frame (a point's links with a
             // constant kernel are weighed once for all frames).
@@ -101,14 +128,19 @@ impl Solution {
                         if first[si] != si {
                             return None;
                         }
-                        // A point 1 % of the way in from the corner: at the corner itself
-                        // shadow rays graze the neighbouring faces.
+                        // Elsewhere than inside a flat surface, a point 1 % of the way in from
+                        // the corner: at the corner itself shadow rays would graze the
+                        // neighbouring faces.
                         let c = if mesh.face_sizes[f] == 3 {
                             [1.0 / 3.0; 2]
                         } else {
                             [0.5; 2]
                         };
-                        let inner = [uv[0] + 0.01 * (c[0] - uv[0]), uv[1] + 0.01 * (c[1] - uv[1])];
+                        let inner = if at_vertex[si] {
+                            uv
+                        } else {
+                            [uv[0] + 0.01 * (c[0] - uv[0]), uv[1] + 0.01 * (c[1] - uv[1])]
+                        };
                         this.gathered_frames_with(oi, f, inner, &all_frames, Some(&values))
                     })
                     .collect();
