@@ -83,10 +83,14 @@ class Scene:
         emission_scale: npt.ArrayLike | float | None = None,
         two_sided: bool = False,
         flip_normals: bool = False,
+        shown_reflectance: npt.ArrayLike | None = None,
+        occludes: bool = True,
     ) -> int:
         """Add a mesh object (vertices (V,3), face_sizes (F,), face_indices (sum,),
         reflectance/emission (F,3) or (3,), world_from_object (4,4) or (N,4,4) row-major,
-        emission_scale None/scalar/(N,)); returns its index."""
+        emission_scale None/scalar/(N,); shown_reflectance None or (F,3)/(3,): the reflectance
+        the output shows where it is not the one that carries light; occludes=False for an
+        object that blocks no light); returns its index."""
     def add_point_light(
         self,
         name: str,

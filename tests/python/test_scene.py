@@ -162,3 +162,20 @@ def test_environment_light(identity):
         bad.add_object("Plane", v, np.array([4], np.uint32), np.array([0, 1, 2, 3], np.uint32),
                        np.full((1, 3), 0.5), np.zeros((1, 3)), identity)
         bad.add_environment_light("World", (1, 1, 1), [1.0, 2.0, 3.0])  # 3 values for 2 frames
+
+
+def test_shown_reflectance_and_occludes_reach_the_scene(box_arrays, identity):
+    """The reflectance the output shows and an object that blocks no light go into the scene
+    (written only when set), and a wrong shape or a shown channel where ρ is 0 names the object."""
+    v, fs, fi = box_arrays
+    scene = sthr.Scene(frame_count=1)
+    shown = np.full((6, 3), 0.4)
+    scene.add_object("Wall", v, fs, fi, np.full((6, 3), 0.5), np.zeros((6, 3)), identity, shown_reflectance=shown)
+    scene.add_object("Lamp", v, fs, fi, np.zeros((6, 3)), np.ones((6, 3)), identity, occludes=False)
+    wall, lamp = json.loads(scene.to_json())["objects"]
+    assert np.allclose(wall["shown_reflectance"], shown) and "occludes" not in wall
+    assert lamp["occludes"] is False and "shown_reflectance" not in lamp
+    with pytest.raises(sthr.InvalidSceneError, match="Bad"):
+        scene.add_object("Bad", v, fs, fi, np.full((6, 3), 0.5), np.zeros((6, 3)), identity, shown_reflectance=np.ones((5, 3)) * 0.4)
+    with pytest.raises(sthr.InvalidSceneError, match="Dark.*shown reflectance"):
+        scene.add_object("Dark", v, fs, fi, np.zeros((6, 3)), np.zeros((6, 3)), identity, shown_reflectance=shown)
