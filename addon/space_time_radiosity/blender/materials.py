@@ -16,7 +16,12 @@ Two evaluators, each used where it is right:
   object that has a material the walker cannot evaluate exactly (a texture, a colour attribute,
   a ColorRamp, a Principled specular layer, a Light Path trick, an unknown shader), once, at the
   export's frame, onto temporary copies of the evaluated meshes; the corner values are averaged
-  per face.  That is what Cycles' own EMIT + DIFFUSE bake sees.
+  per face.  That is what Cycles' own EMIT + DIFFUSE bake sees.  Under a Principled BSDF's
+  specular layer or coat that diffuse colour is what the bake shows; light leaves the surface
+  with the colour beneath the layer, from a second DIFFUSE COLOR pass with the layer off (Cycles,
+  reflective caustics off, shades a surface reached after a diffuse bounce without it).  A
+  Principled BSDF inside a node group keeps its layer in that pass: there the shown colour
+  carries the light too.
 
 Animated materials combine both: Cycles' per-face value at the export's frame times the
 walker's per-frame change (its value at frame t over its value at the export's frame, per
