@@ -533,14 +533,13 @@ class MaterialTracker:
             for m in o.slots or [None]:
                 self.unique.setdefault(_key(m), m)
         self.ref = {k: evaluate(m) for k, m in self.unique.items()}
-        # ρ and Lₑ at the export's frame: the walker's, or Cycles' for a material only it knows.
-        self.value = {k: (r.rho, r.emit) for k, r in self.ref.items()}
+        # ρ shown, Lₑ and ρ carried at the export's frame: the walker's, or Cycles' for a
+        # material only it knows (the two ρ differ under a glossy layer).
+        self.value = {k: (r.rho, r.emit, r.rho) for k, r in self.ref.items()}
         self.animated = [k for k, m in self.unique.items() if is_animated(m)]
         self.samples = np.zeros((frame_count, len(self.animated), 2, 3))
-        self.baked: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        # The reflectance that carries light, where it is not the one shown (a glossy layer).
-        self.transport: dict[int, np.ndarray] = {}
-        self.baked_transport: dict[str, np.ndarray] = {}
+        # Per object baked by Cycles: ρ shown, Lₑ and ρ carried per polygon.
+        self.baked: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         textured = sorted({_label(self.unique[k]) + ": " + r.reasons[0] for k, r in self.ref.items() if r.varies})
         # Cycles on the object itself where a material may vary over a face; on one quad per
         # material where it is constant but only Cycles knows its value (a specular layer).
@@ -566,15 +565,12 @@ class MaterialTracker:
                 )
                 baked = {}
             for name, (rho, emit, rho_t) in baked.items():
+                rho_t = rho if rho_t is None else rho_t
                 k = proxy_key.get(name)
                 if k is not None:
-                    self.value[k] = (rho[0], emit[0])
-                    if rho_t is not None:
-                        self.transport[k] = rho_t[0]
+                    self.value[k] = (rho[0], emit[0], rho_t[0])
                 else:
-                    self.baked[name] = (rho, emit)
-                    if rho_t is not None:
-                        self.baked_transport[name] = rho_t
+                    self.baked[name] = (rho, emit, rho_t)
         for line in textured:
             warnings.append(f"{line}: evaluated by Cycles at frame {self.ref_frame}, averaged over each face")
 
@@ -596,14 +592,9 @@ class MaterialTracker:
             face_slot = o.face_slots()
             keys = [_key(m) for m in slots]
             if o.name in self.baked:
-                rho_poly, emit_poly = self.baked[o.name]
-                rho = rho_poly[o.face_polygons]
-                rho_t = self.baked_transport.get(o.name, rho_poly)[o.face_polygons]
-                emit_ref = emit_poly[o.face_polygons]
+                rho, emit_ref, rho_t = (a[o.face_polygons] for a in self.baked[o.name])
             else:
-                rho = np.array([self.value[k][0] for k in keys])[face_slot]
-                rho_t = np.array([self.transport.get(k, self.value[k][0]) for k in keys])[face_slot]
-                emit_ref = np.array([self.value[k][1] for k in keys])[face_slot]
+                rho, emit_ref, rho_t = (np.array([self.value[k][i] for k in keys])[face_slot] for i in range(3))
             # Per slot and frame: the factor on the reference emission, per channel.
             factors = np.ones((n, len(slots), 3))
             moving = False

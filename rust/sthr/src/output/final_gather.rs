@@ -268,9 +268,7 @@ impl Solution {
         frames: &[usize],
     ) -> Option<Vec<[f64; 3]>> {
         let mut out = self.gathered_frames_with(object, face, uv, frames, None)?;
-        for (v, &f) in out.iter_mut().zip(frames) {
-            *v = self.shown_at(object, face, uv, f, *v);
-        }
+        self.show(object, face, uv, frames, &mut out);
         Some(out)
     }
 
@@ -358,13 +356,14 @@ impl Solution {
                         .collect();
                     let mut gathered = self
                         .gathered_frames_with(o, face, uv, &in_range, values)
-                        .map(Vec::into_iter);
+                        .map(|mut g| {
+                            self.show(o, face, uv, &in_range, &mut g);
+                            g.into_iter()
+                        });
                     frames
                         .iter()
                         .map(|&f| match gathered.as_mut() {
-                            Some(g) if f < self.frames.count => {
-                                self.shown_at(o, face, uv, f, g.next().unwrap_or([0.0; 3]))
-                            }
+                            Some(g) if f < self.frames.count => g.next().unwrap_or([0.0; 3]),
                             _ => self.radiance_at(o, face, uv, f),
                         })
                         .collect()

@@ -262,24 +262,25 @@ impl Solution {
         shown_radiance(&part.transport, patch, t, b)
     }
 
-    /// What the bake shows of radiance `b` at face parameters `uv` of (object, face) at frame
-    /// index `frame` ([`crate::scene::Object::shown_reflectance`]); `b` for skipped faces.
-    pub(super) fn shown_at(
+    /// What the bake shows of radiances `values[j]` at face parameters `uv` of (object, face)
+    /// at frame indices `frames[j]` ([`crate::scene::Object::shown_reflectance`]), in place;
+    /// unchanged for skipped faces and frames out of range.
+    pub(super) fn show(
         &self,
         object: usize,
         face: usize,
         uv: [f64; 2],
-        frame: usize,
-        b: [f64; 3],
-    ) -> [f64; 3] {
-        match self.locate(object, face, uv) {
-            Some((patch, _)) if frame < self.frames.count => shown_radiance(
-                &self.part_for(frame).transport,
-                patch,
-                self.frames.time(frame),
-                b,
-            ),
-            _ => b,
+        frames: &[usize],
+        values: &mut [[f64; 3]],
+    ) {
+        let Some((patch, _)) = self.locate(object, face, uv) else {
+            return;
+        };
+        for (v, &frame) in values.iter_mut().zip(frames) {
+            if frame < self.frames.count {
+                let tr = &self.part_for(frame).transport;
+                *v = shown_radiance(tr, patch, self.frames.time(frame), *v);
+            }
         }
     }
 

@@ -95,12 +95,9 @@ impl Solution {
             // for shadow rays to graze. Elsewhere (an edge, a crease, a material border) it is
             // gathered 1 % of the way into its own face.
             let angle = |s: usize| {
-                let (f, _, v) = slots[s];
-                let start = face_start[f];
-                let n = mesh.face_sizes[f] as usize;
-                let c = (0..n)
-                    .find(|&c| mesh.face_indices[start + c] == v)
-                    .unwrap_or(0);
+                let f = slots[s].0;
+                let (start, n) = (face_start[f], mesh.face_sizes[f] as usize);
+                let c = s - start; // slots are the corners in face order
                 let at = |k: usize| {
                     glam::DVec3::from(mesh.positions[mesh.face_indices[start + k % n] as usize])
                 };

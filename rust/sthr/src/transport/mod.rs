@@ -181,12 +181,10 @@ impl Transport {
         }
         let far = 4.0 * (all_hi - all_lo).length().max(1.0);
         // Objects that block nothing (`Object::occludes`) have no faces to hit.
-        let blocking: Vec<Patch> = patches
+        let blocking = patches
             .iter()
-            .filter(|p| scene.objects[p.object as usize].occludes)
-            .cloned()
-            .collect();
-        let visibility = SceneVisibility::new(&blocking, motions.clone(), scene.objects.len());
+            .filter(|p| scene.objects[p.object as usize].occludes);
+        let visibility = SceneVisibility::new(blocking, motions.clone(), scene.objects.len());
         // Swept boxes per dyadic interval for moving objects (bottom-up unions).
         let swept = objects
             .iter()

@@ -84,9 +84,13 @@ pub struct SceneVisibility {
 }
 
 impl SceneVisibility {
-    /// Build one BVH per object from the solver's patches.
+    /// Build one BVH per object from the solver's patches (those that block light).
     #[must_use]
-    pub fn new(patches: &[Patch], motions: Vec<RigidMotion>, object_count: usize) -> Self {
+    pub fn new<'a>(
+        patches: impl IntoIterator<Item = &'a Patch>,
+        motions: Vec<RigidMotion>,
+        object_count: usize,
+    ) -> Self {
         let mut per: Vec<Vec<(u32, [DVec3; 4], u8)>> = vec![Vec::new(); object_count];
         let mut motion_of = vec![0u32; object_count];
         for p in patches {
