@@ -1,7 +1,8 @@
 //! Ramped lights, space-time against frame by frame (issue 21, notes/time-resolution.md): the
 //! Cornell box with its box frozen and its emissive ceiling removed, one light 0.1 m under the
 //! ceiling whose strength ramps 1 → 9 over 24 frames. Prints each object's mean at frames
-//! 0/6/12/18/23 divided by a static solve of that frame, the worst |ratio − 1| and the times.
+//! 0/6/12/18/23 divided by a static solve of that frame, the worst |ratio − 1| (over every
+//! frame with `FAST`, over those five otherwise) and the times.
 //!
 //! cargo run --release -p sthr --example time_ramps -- SHAPE ORDER EPS KIND
 //!
@@ -9,10 +10,12 @@
 //! ORDER: 1, 2, 3; EPS: threshold (0.05 is Default); KIND: point, spot, sun, emitter (an
 //! emissive quad with an `emission_scale` ramp). Environment variables:
 //!
-//! - `FAST=1`: one static solve, of the first frame, scaled to the others (exact: see below);
+//! - `FAST=1`: one static solve, of the first frame, scaled to the others (exact: see below),
+//!   so that the worst is taken over every frame;
 //! - `REFEPS=x`: also compare both with a static solve at threshold x ("excess");
 //! - `PERFRAME=1`: every frame of every object against the (REFEPS) static solve;
 //! - `ALL=1`: every object at the five frames; `STATS=1`: the solve's statistics;
+//! - `FRAMES=n`: a clip of n frames (24);
 //! - `NOCL=1`: without clustering; `BLACK=a,b`: only objects a, b reflect (default the floor).
 //!
 //! The figures of docs/algorithm.md ("Light that changes over the shot"):
@@ -39,7 +42,10 @@ fn main() {
     let order: usize = args.get(2).and_then(|v| v.parse().ok()).unwrap_or(2);
     let eps: f64 = args.get(3).and_then(|v| v.parse().ok()).unwrap_or(0.05);
     let light_kind = args.get(4).cloned().unwrap_or("point".into());
-    let frames = 24;
+    let frames: usize = std::env::var("FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(24);
     let mut scene = sthr::scenes::cornell_unlit(frames);
     let intensity: Vec<f64> = (0..frames)
         .map(|f| 1.0 + 8.0 * ramp(&shape, f as f64 / (frames - 1) as f64))
@@ -122,7 +128,7 @@ fn main() {
         let k = intensity[f] / intensity[0];
         r0.iter().map(|v| v.map(|x| x * k)).collect()
     };
-    let picks = [0usize, 6, 12, 18, 23];
+    let picks = [0, frames / 4, frames / 2, 3 * frames / 4, frames - 1];
     let t = std::time::Instant::now();
     let refs: Vec<Vec<[f64; 3]>> = if fast {
         let r0 = static_solve(0, eps);
@@ -163,19 +169,32 @@ fn main() {
     }
     let floor = names.iter().position(|n| *n == "floor").expect("floor");
     let ceiling = names.iter().position(|n| *n == "ceiling").expect("ceiling");
-    let (mut worst, mut excess) = (0.0f64, f64::NEG_INFINITY);
-    let mut line = String::new();
-    for (j, &f) in picks.iter().enumerate() {
-        let (ma, mb) = (a.object_means(f), &refs[j]);
+    // The worst and the excess over every frame with FAST (each frame's static solve is the
+    // first one scaled), over the five picks otherwise.
+    let (mut worst, mut excess, mut worst_frame) = (0.0f64, f64::NEG_INFINITY, 0usize);
+    let checked: Vec<(usize, Vec<[f64; 3]>)> = if fast {
+        (0..frames).map(|f| (f, scaled(&refs[0], f))).collect()
+    } else {
+        picks.iter().copied().zip(refs.iter().cloned()).collect()
+    };
+    for (f, mb) in &checked {
+        let ma = a.object_means(*f);
         for i in (0..names.len()).filter(|&i| lit(i) && mb[i][0] > 1e-9) {
-            worst = worst.max((ma[i][0] / mb[i][0] - 1.0).abs());
+            let e = (ma[i][0] / mb[i][0] - 1.0).abs();
+            if e > worst {
+                (worst, worst_frame) = (e, *f);
+            }
             if let Some(tr) = &truth {
-                let want = scaled(tr, f)[i][0];
+                let want = scaled(tr, *f)[i][0];
                 let e_st = (ma[i][0] / want - 1.0).abs();
                 let e_fbf = (mb[i][0] / want - 1.0).abs();
                 excess = excess.max(e_st - e_fbf);
             }
         }
+    }
+    let mut line = String::new();
+    for (j, &f) in picks.iter().enumerate() {
+        let (ma, mb) = (a.object_means(f), &refs[j]);
         if std::env::var("ALL").is_ok() {
             line += &format!("\n f{f}:");
             for (i, n) in names.iter().enumerate() {
@@ -195,7 +214,7 @@ fn main() {
         String::new()
     };
     println!(
-        "{shape} L={order} eps={eps} {light_kind}: worst {:+.1} %{excess}, st {ta:.2} s ({} links, {} time splits), frame by frame {tb:.2} s (24 frames, from {solves}) |{line}",
+        "{shape} L={order} eps={eps} {light_kind}: worst {:+.1} % (frame {worst_frame}){excess}, st {ta:.2} s ({} links, {} time splits), frame by frame {tb:.2} s ({frames} frames, from {solves}) |{line}",
         100.0 * worst,
         a.stats.links,
         a.stats.time_splits

@@ -68,6 +68,12 @@ impl Interval {
         }
     }
 
+    /// The interval's length as a fraction of the root's, 2^−level.
+    #[must_use]
+    pub fn length(self) -> f64 {
+        0.5f64.powi(i32::from(self.level))
+    }
+
     /// [α, β) in seconds for an animation of length `duration` starting at 0.
     #[must_use]
     pub fn bounds(self, duration: f64) -> (f64, f64) {

@@ -225,7 +225,8 @@ impl RigidMotion {
         if n == 1 {
             return self.affines[0];
         }
-        let u = (t * self.fps).max(0.0);
+        // Along the last segment through the frame after the last, held from frame n on.
+        let u = (t * self.fps).clamp(0.0, n as f64);
         let i = (u.floor() as usize).min(n - 2);
         let s = u - i as f64;
         if s == 0.0 {
@@ -291,7 +292,7 @@ impl RigidMotion {
         if n == 1 {
             return self.keys[0];
         }
-        let u = (t * self.fps).max(0.0);
+        let u = (t * self.fps).clamp(0.0, n as f64);
         let i = (u.floor() as usize).min(n - 2);
         self.keys[i].interpolate(&self.keys[i + 1], u - i as f64)
     }
@@ -300,6 +301,31 @@ impl RigidMotion {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A moving object keeps moving along its last frame step through the frame after the
+    /// last, and stands still from there on: the part of an aligned time tree past the clip
+    /// (`Clock::aligned`) sees it where it ends.
+    #[test]
+    fn a_motion_is_held_after_the_clip() {
+        let mats: Vec<Matrix4> = (0..3)
+            .map(|f| {
+                matrix4_of(&DAffine3::from_translation(DVec3::new(
+                    f64::from(f),
+                    0.0,
+                    0.0,
+                )))
+            })
+            .collect();
+        let m = RigidMotion::from_matrices(&mats, 24.0);
+        let x = |f: f64| m.at(f / 24.0).translation.x;
+        assert!((x(1.5) - 1.5).abs() < 1e-12);
+        assert!((x(2.5) - 2.5).abs() < 1e-12);
+        for f in [3.0, 4.0, 50.0] {
+            assert!((x(f) - 3.0).abs() < 1e-12, "frame {f}: {}", x(f));
+        }
+        let (lo, hi) = m.bounds_over(DVec3::ZERO, DVec3::ZERO, 0.0, 40.0 / 24.0);
+        assert!((lo.x - 0.0).abs() < 1e-9 && (hi.x - 3.0).abs() < 1e-9);
+    }
 
     #[test]
     fn decomposition_round_trips() {

@@ -14,12 +14,7 @@ use sthr::transport::{Clock, Transport};
 
 /// Area-weighted mean form factor from object `a` to object `b` of a static scene.
 fn form_factor(scene: &Scene, a: u32, b: u32, space_points: usize) -> f64 {
-    let clock = Clock {
-        duration: 1.0 / scene.frames.fps,
-        fps: scene.frames.fps,
-        fixed: None,
-        max_level: 0,
-    };
+    let clock = Clock::clip(1, scene.frames.fps, 0);
     let tr = Transport::new(scene, clock, 1, space_points, 2, 1, &[]);
     let mut h = Hierarchy::new(1);
     for (pi, p) in tr.patches.iter().enumerate() {

@@ -19,11 +19,9 @@ fn clock_of(scene: &Scene, fixed: Option<f64>) -> Clock {
     while (1usize << max_level) < fr.count {
         max_level += 1;
     }
-    Clock {
-        duration: fr.duration(),
-        fps: fr.fps,
-        fixed,
-        max_level: if fixed.is_some() { 0 } else { max_level },
+    match fixed {
+        Some(t) => Clock::frozen(fr.count, fr.fps, t),
+        None => Clock::clip(fr.count, fr.fps, max_level),
     }
 }
 

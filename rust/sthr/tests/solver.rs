@@ -252,12 +252,7 @@ fn reciprocity_of_interaction_matrices() {
         .collect();
     scene.add_object("slider", unit_square(0.0, false), [0.5; 3], [1.0; 3], path);
     for order in 1..=3 {
-        let clock = Clock {
-            duration: 1.0,
-            fps: 8.0,
-            fixed: None,
-            max_level: 3,
-        };
+        let clock = Clock::clip(8, 8.0, 3);
         let tr = Transport::new(&scene, clock, order, 8, 8, 1, &[]);
         let mut h = Hierarchy::new(order);
         for (pi, p) in tr.patches.iter().enumerate() {

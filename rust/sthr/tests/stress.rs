@@ -456,12 +456,7 @@ fn ff(scene: &Scene) -> f64 {
     use sthr::geometry::Region;
     use sthr::hierarchy::{Hierarchy, ZERO};
     use sthr::transport::{Clock, Transport};
-    let clock = Clock {
-        duration: 1.0 / 24.0,
-        fps: 24.0,
-        fixed: None,
-        max_level: 0,
-    };
+    let clock = Clock::clip(1, 24.0, 0);
     let tr = Transport::new(scene, clock, 1, 3, 2, 2, &[]);
     let mut h = Hierarchy::new(1);
     for (pi, p) in tr.patches.iter().enumerate() {

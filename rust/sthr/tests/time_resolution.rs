@@ -143,13 +143,17 @@ fn frame_solve(sc: &Scene, f: usize, settings: &Settings) -> sthr::Solution {
 }
 
 /// Solves `source` ramped by `r` with order `order` at threshold `eps` and checks the first,
-/// middle and last frames against static solves; returns the largest |error| / (ε·scale_f).
+/// middle and last frames, and the last frame before the switch of a step (f = FRAMES/2 − 1:
+/// the light is still at its first value there, and only a time tree whose leaves bound every
+/// frame can hold it while the next frame has the other), against static solves; returns the
+/// largest |error| / (ε·scale_f).
 ///
 /// The tolerance is 2·ε·max(scale_f, 0.1·scale) (scale: the space-time solve's, over the clip;
 /// 0.1 the brightness profile's floor, for a frame with the light off). With the box basis
 /// (L = 1) a frame is held at the mean of its time leaf, which starts at the frame's time: up
-/// to a leaf's change later, |B(f + Δ) − B(f)| with Δ the leaf length, added to the tolerance
-/// from the static solve of the next frame (the previous one for the last).
+/// to a leaf's change later, |B(f + 1) − B(f)| (the time tree of a changing light is aligned
+/// with the frames, leaves of one frame: `Clock::aligned`), added to the tolerance from the
+/// static solve of the next frame (the previous one for the last).
 fn check(source: Source, r: Ramp, order: usize, eps: f64) -> f64 {
     let sc = scene(source, r);
     // The Preview area floor keeps the test quick; both solves share it.
@@ -161,10 +165,9 @@ fn check(source: Source, r: Ramp, order: usize, eps: f64) -> f64 {
     };
     let st = solve(&sc, &settings, &Progress::new()).expect("space-time solve");
     let clip_scale = st.stats.radiance_scale;
-    let leaf = FRAMES as f64 / FRAMES.next_power_of_two() as f64;
     let mut worst: f64 = 0.0;
     let mut lit = false;
-    for f in [0, FRAMES / 2, FRAMES - 1] {
+    for f in [0, FRAMES / 2 - 1, FRAMES / 2, FRAMES - 1] {
         let reference = frame_solve(&sc, f, &settings);
         let scale = reference.stats.radiance_scale.max(0.1 * clip_scale);
         let next = (order == 1).then(|| {
@@ -178,9 +181,7 @@ fn check(source: Source, r: Ramp, order: usize, eps: f64) -> f64 {
             }
             for ch in 0..3 {
                 let err = (a[i][ch] - b[i][ch]).abs();
-                let haar = next
-                    .as_ref()
-                    .map_or(0.0, |n| leaf * (n[i][ch] - b[i][ch]).abs());
+                let haar = next.as_ref().map_or(0.0, |n| (n[i][ch] - b[i][ch]).abs());
                 let tol = 2.0 * eps * scale + haar;
                 assert!(
                     err <= tol,

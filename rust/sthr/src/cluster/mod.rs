@@ -185,7 +185,7 @@ impl Clusters {
                 g.local = (g.local.0.min(a), g.local.1.max(b));
             }
         }
-        let t = tr.clock.mid(Interval::ROOT);
+        let t = tr.clock.clip_mid();
         for g in &mut groups {
             if tr.motions[g.motion as usize].is_static() {
                 g.fixed = Some(
@@ -360,7 +360,7 @@ fn octree_step(tr: &Transport, h: &Hierarchy, members: &[ElemId]) -> Vec<Vec<Ele
         !tr.motions[motion_of(m0) as usize].is_static()
             && members.iter().all(|&m| motion_of(m) == motion_of(m0))
     });
-    let t = tr.clock.mid(Interval::ROOT);
+    let t = tr.clock.clip_mid();
     let centroid = |m: ElemId| {
         let f = if one_motion {
             tr.patches[h.get(m).patch as usize].place(&glam::DAffine3::IDENTITY)

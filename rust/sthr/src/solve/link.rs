@@ -58,7 +58,7 @@ impl Solver<'_> {
             // The initial cluster link says little about the first bounce: estimate it from
             // the brightest emissive faces (up to 64) with the analytic form factor from each
             // face's centre, without visibility.
-            let t = self.tr.clock.mid(Interval::ROOT);
+            let t = self.tr.clock.clip_mid();
             let mut emitters: Vec<(f64, u32)> = self
                 .h
                 .roots

@@ -164,6 +164,43 @@ fn lerp_profile(v: &[f64], u: f64) -> f64 {
     v[i] + s * (v[i + 1] - v[i])
 }
 
+/// Whether the light the scene emits changes over the clip: a light's colour or intensity
+/// track, or the `emission_scale` track of an object with an emissive face, holds more than one
+/// value. The space-time solve of such a scene aligns its time tree with the frames
+/// ([`Clock::aligned`]); a scene whose lights only move keeps the clip's own intervals (its
+/// kinks are in the geometry, which the oracle samples frame by frame anyway).
+fn lights_change(scene: &Scene) -> bool {
+    fn varies<T: PartialEq>(v: &[T]) -> bool {
+        v.windows(2).any(|w| w[0] != w[1])
+    }
+    scene
+        .lights
+        .iter()
+        .any(|l| varies(&l.color) || varies(&l.intensity))
+        || scene.objects.iter().any(|o| {
+            varies(&o.emission_scale) && o.emission.iter().any(|e| e.iter().any(|v| *v != 0.0))
+        })
+}
+
+/// The time axis of a space-time solve: dyadic levels down to `Settings::max_time_level`
+/// (default ⌈log₂ frames⌉, leaves of at most one frame), over the clip's frames aligned with
+/// the tree ([`Clock::aligned`]) when the lights change, over the clip itself otherwise.
+pub(crate) fn space_time_clock(scene: &Scene, settings: &Settings) -> Clock {
+    let fr = scene.frames;
+    let max_level = settings.max_time_level.unwrap_or_else(|| {
+        let mut l = 0u8;
+        while (1usize << l) < fr.count {
+            l += 1;
+        }
+        l
+    });
+    if lights_change(scene) {
+        Clock::aligned(fr.count, fr.fps, max_level)
+    } else {
+        Clock::clip(fr.count, fr.fps, max_level)
+    }
+}
+
 /// Solve a scene: space-time hierarchical radiosity, or the frame-by-frame baseline, as the
 /// settings say. Runs on its own thread pool of `settings.threads` workers.
 ///
@@ -185,21 +222,9 @@ pub fn solve(scene: &Scene, settings: &Settings, progress: &Progress) -> Result<
     pool.install(|| {
         let start = Instant::now();
         let fr = scene.frames;
-        let max_level = settings.max_time_level.unwrap_or_else(|| {
-            let mut l = 0u8;
-            while (1usize << l) < fr.count {
-                l += 1;
-            }
-            l
-        });
         let mut solution = match settings.method {
             Method::SpaceTime => {
-                let clock = Clock {
-                    duration: fr.duration(),
-                    fps: fr.fps,
-                    fixed: None,
-                    max_level,
-                };
+                let clock = space_time_clock(scene, settings);
                 let (part, stats) = solve_clock(
                     scene,
                     settings,
@@ -220,12 +245,7 @@ pub fn solve(scene: &Scene, settings: &Settings, progress: &Progress) -> Result<
                 let mut total = Stats::default();
                 for f in 0..fr.count {
                     progress.check()?;
-                    let clock = Clock {
-                        duration: fr.duration(),
-                        fps: fr.fps,
-                        fixed: Some(fr.time(f)),
-                        max_level: 0,
-                    };
+                    let clock = Clock::frozen(fr.count, fr.fps, fr.time(f));
                     let (part, s) = solve_clock(
                         scene,
                         settings,
@@ -404,6 +424,7 @@ impl Solver<'_> {
             self.stats.converged = true;
             return Ok(());
         }
+        self.scale *= self.clip_over_root_power();
         self.eps = self.settings.threshold * self.scale;
         self.brightness = self.brightness_profile();
         self.build_profiles();

@@ -275,6 +275,9 @@ impl Solver<'_> {
         let delta = self.settings.threshold / TIME_COHERENCE;
         let mut worst: f64 = 0.0;
         for tau in clock.control_times(el.interval) {
+            if clock.past_clip(tau) {
+                continue;
+            }
             let s = clock.s(el.interval, tau);
             let mut e = [0.0; 3];
             let mut r = [0.0; 3];

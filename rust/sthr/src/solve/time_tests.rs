@@ -18,13 +18,7 @@ fn solved(order: usize, lamp: impl FnOnce(&mut Scene, usize), check: impl FnOnce
     };
     let progress = Progress::new();
     let report = scene.validate().expect("valid scene");
-    let fr = scene.frames;
-    let clock = Clock {
-        duration: fr.duration(),
-        fps: fr.fps,
-        fixed: None,
-        max_level: 4,
-    };
+    let clock = space_time_clock(&scene, &settings);
     let mut s = Solver::new(
         &scene,
         &settings,

@@ -22,7 +22,59 @@ impl Solver<'_> {
         if clock.fixed.is_some() {
             return Vec::new();
         }
-        let frames = (clock.duration * clock.fps).round().max(1.0) as usize;
+        let frames = clock.frames.max(1);
+        let power = self.power_per_frame(frames);
+        if power.windows(2).all(|w| w[0] == w[1]) {
+            return Vec::new();
+        }
+        let mean = power.iter().sum::<f64>() / frames as f64;
+        if mean <= 0.0 {
+            return Vec::new();
+        }
+        power.iter().map(|p| (p / mean).clamp(0.1, 1.0)).collect()
+    }
+
+    /// The spread of an emitter's mean radiance over its space children, per channel:
+    /// max_c |B̄_c − B̄_e| (mean coefficients), the bias of the mean a link to e delivers
+    /// ([`Self::verdict`]). While time detail is on, an emitter split in time before space (a
+    /// face under a light switched on at mid-clip) gives the largest spread of its time
+    /// children over `iv`, each against its own mean and weighted by its share of `iv`:
+    /// otherwise a link to it saw no spread at
+    /// all, and what it lit stayed at the coarse emitter (the indirectly lit ceiling of
+    /// `examples/time_ramps.rs`, a spot switched off after frame 11, 15 % dark at every frame).
+    fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
+        let el = self.h.get(e);
+        let mut out = [0.0f64; 3];
+        match el.children {
+            Children::Space(ids) => {
+                for c in ids {
+                    let bc = &self.h.get(c).b;
+                    for ch in 0..3 {
+                        out[ch] = out[ch].max((bc[ch][0] - el.b[ch][0]).abs());
+                    }
+                }
+            }
+            Children::Time(ids) if self.time_detail() => {
+                // Each half's spread weighted by its share of iv ∩ T_e: the bias of a mean
+                // over iv is the time mean of the halves' biases.
+                let whole = iv.intersect(el.interval).map_or(0.0, |x| x.length());
+                for c in ids {
+                    if let Some(x) = self.h.get(c).interval.intersect(iv) {
+                        let d = self.space_spread(c, iv);
+                        let w = x.length() / whole;
+                        for ch in 0..3 {
+                            out[ch] += w * d[ch];
+                        }
+                    }
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+
+    /// The light the scene emits at frames 0..n ([`Transport::emitted_power_at`]).
+    fn power_per_frame(&self, n: usize) -> Vec<f64> {
         let areas: Vec<f64> = (0..self.tr.patches.len())
             .map(|p| {
                 self.tr.region_area(
@@ -32,17 +84,32 @@ impl Solver<'_> {
                 )
             })
             .collect();
-        let power: Vec<f64> = (0..frames)
-            .map(|f| self.tr.emitted_power_at(f as f64 / clock.fps, &areas))
-            .collect();
-        if power.windows(2).all(|w| w[0] == w[1]) {
-            return Vec::new();
+        (0..n)
+            .map(|f| {
+                self.tr
+                    .emitted_power_at(f as f64 / self.tr.clock.fps, &areas)
+            })
+            .collect()
+    }
+
+    /// P̄ over the clip's frames ÷ P̄ over the root interval's: 1 unless the time tree reaches
+    /// past the clip ([`crate::transport::Clock::aligned`]). The radiance scale is measured on
+    /// the root's mean coefficients, which include the frames past the clip (the tracks held
+    /// there); this ratio makes it the clip's, as it is when the tree is the clip.
+    pub(super) fn clip_over_root_power(&self) -> f64 {
+        let clock = &self.tr.clock;
+        let padded = (clock.duration * clock.fps).round() as usize;
+        if clock.fixed.is_some() || padded <= clock.frames {
+            return 1.0;
         }
-        let mean = power.iter().sum::<f64>() / frames as f64;
-        if mean <= 0.0 {
-            return Vec::new();
+        let power = self.power_per_frame(padded);
+        let clip = power[..clock.frames].iter().sum::<f64>() / clock.frames as f64;
+        let root = power.iter().sum::<f64>() / padded as f64;
+        if clip > 0.0 && root > 0.0 {
+            clip / root
+        } else {
+            1.0
         }
-        power.iter().map(|p| (p / mean).clamp(0.1, 1.0)).collect()
     }
 
     /// The brightness profile at time t, s(t) (linear between frames; 1 when the emitted
@@ -87,7 +154,17 @@ impl Solver<'_> {
         if times.len() != nt {
             return 1.0;
         }
-        let w: Vec<f64> = times.iter().map(|&t| 1.0 / self.brightness_at(t)).collect();
+        // Past the clip (an aligned time tree) no frame is read: those errors count for nothing.
+        let w: Vec<f64> = times
+            .iter()
+            .map(|&t| {
+                if clock.past_clip(t) {
+                    0.0
+                } else {
+                    1.0 / self.brightness_at(t)
+                }
+            })
+            .collect();
         let before = errs.iter().fold(0.0f64, |m, e| m.max(e.abs()));
         for (i, e) in errs.iter_mut().enumerate() {
             *e *= w[i % nt];
@@ -140,13 +217,19 @@ impl Solver<'_> {
         }
         let rho = self.rho[self.h.get(l.receiver).patch as usize];
         let order = self.h.order;
+        // Only the control times in the clip (an aligned time tree reaches past it).
+        let inside: Vec<usize> = (0..nt).filter(|&m| !clock.past_clip(times[m])).collect();
+        if inside.is_empty() {
+            return 0.0;
+        }
         let bias: Vec<f64> = (0..nt)
             .map(|m| (0..nc).map(|c| f64::from(errs[c * nt + m])).sum::<f64>() / nc as f64)
             .collect();
-        let mean = bias.iter().sum::<f64>() / nt as f64;
+        let mean = inside.iter().map(|&m| bias[m]).sum::<f64>() / inside.len() as f64;
         let delta = self.settings.threshold / TIME_COHERENCE;
         let mut worst: f64 = 0.0;
-        for (m, &t) in times.iter().enumerate() {
+        for &m in &inside {
+            let t = times[m];
             let s = clock.s(iv, t);
             let r: f64 = (0..3)
                 .map(|ch| rho[ch] * crate::basis::eval(&l.coef[ch], order, s))
@@ -366,16 +449,12 @@ impl Solver<'_> {
                 // irradiance times the emitter's relative spread). Charged once per link, the
                 // Cornell ceiling, lit only indirectly, came out 17 % darker at the default ε
                 // than at ε/25.
-                let mut spread: f64 = 0.0;
-                if let Children::Space(ids) = el.children {
-                    for c in ids {
-                        let bc = &self.h.get(c).b;
-                        for ch in 0..3 {
-                            spread = spread
-                                .max(rho[ch] * l.coef[0][0] * (bc[ch][0] - el.b[ch][0]).abs());
-                        }
-                    }
-                }
+                let spread = self
+                    .space_spread(e, ek.interval)
+                    .iter()
+                    .zip(rho)
+                    .map(|(d, r)| r * l.coef[0][0] * d)
+                    .fold(0.0, f64::max);
                 // Over time the spread is a time mean: held to ε at the receiver's mean
                 // brightness, as its control errors are at each time (else the dim half of a
                 // light switched off at mid-clip kept the coarse emitters of a static solve at

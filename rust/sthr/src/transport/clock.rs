@@ -10,8 +10,11 @@ pub const CONTROL_TIMES: [f64; 5] = [0.0, 0.25, 0.5, 0.75, 1.0];
 /// The time axis of a solve: the animation [0, duration), or one frozen instant (baseline).
 #[derive(Debug, Clone, Copy)]
 pub struct Clock {
-    /// Length of the animation (seconds).
+    /// Length of the time tree's root interval (seconds): the clip's count / fps, or, when the
+    /// lights change, the next power of two of frames ([`Clock::aligned`]).
     pub duration: f64,
+    /// Frames of the clip (the output's frames 0..frames), ≤ duration · fps.
+    pub frames: usize,
     /// Frames per second.
     pub fps: f64,
     /// Frozen time for a frame-by-frame solve.
@@ -21,6 +24,52 @@ pub struct Clock {
 }
 
 impl Clock {
+    /// The clock of a clip of `frames` frames whose time tree is the clip itself: root
+    /// [0, frames / fps), leaves of frames / 2^max_level frames.
+    #[must_use]
+    pub fn clip(frames: usize, fps: f64, max_level: u8) -> Self {
+        Clock {
+            duration: frames as f64 / fps,
+            frames,
+            fps,
+            fixed: None,
+            max_level,
+        }
+    }
+
+    /// The clock of a clip whose time tree is aligned with its frames: root [0, 2^L / fps)
+    /// with 2^L the next power of two ≥ `frames`, so that every frame f/fps is a boundary of
+    /// the dyadic intervals of level L (leaves of one frame at `max_level` = L). Tracks are
+    /// linear between frames (held after the last), so every kink of a light's power is on a
+    /// frame, and a Legendre fit of order ≥ 2 over an L-level leaf reproduces a piecewise-linear
+    /// track exactly. On the clip's own dyadic intervals a frame falls inside a leaf (24 frames:
+    /// leaves of ¾ frame), and the fit of a light switched off after frame 11 reads about 0.96
+    /// of it there (notes/time-resolution.md, issue 21). The frames past the clip are never
+    /// read; the solver only spends on them what a constant stretch costs.
+    #[must_use]
+    pub fn aligned(frames: usize, fps: f64, max_level: u8) -> Self {
+        let padded = frames.max(1).next_power_of_two();
+        Clock {
+            duration: padded as f64 / fps,
+            frames,
+            fps,
+            fixed: None,
+            max_level,
+        }
+    }
+
+    /// The clock of a frame-by-frame solve: time frozen at t.
+    #[must_use]
+    pub fn frozen(frames: usize, fps: f64, t: f64) -> Self {
+        Clock {
+            duration: frames as f64 / fps,
+            frames,
+            fps,
+            fixed: Some(t),
+            max_level: 0,
+        }
+    }
+
     /// [α, β) of an interval.
     #[must_use]
     pub fn bounds(&self, iv: Interval) -> (f64, f64) {
@@ -85,19 +134,20 @@ impl Clock {
             .map(|j| a + (b - a) * j as f64 / (n - 1) as f64)
             .collect()
     }
-    /// The output's frame times f / fps inside `iv` (both ends included), the frames the
-    /// solution is read at; the middle of `iv` when none falls in it. (The last frame's
-    /// interval [T − 1/fps, T) holds no later frame: a track is flat there, and a fit's kink
-    /// at its end is never seen.)
+    /// The output's frame times f / fps inside `iv` (both ends included, f < `frames`), the
+    /// frames the solution is read at; the middle of `iv` when none falls in it (an interval
+    /// inside one frame), and none for an interval past the clip ([`Self::past_clip`]).
     #[must_use]
     pub fn frame_times(&self, iv: Interval) -> Vec<f64> {
         if let Some(t) = self.fixed {
             return vec![t];
         }
         let (a, b) = self.bounds(iv);
+        if a * self.fps >= self.frames as f64 - 1e-9 && self.past_clip(b) {
+            return Vec::new();
+        }
         let first = (a * self.fps - 1e-9).ceil().max(0.0) as usize;
-        let last = ((b * self.fps + 1e-9).floor() as usize)
-            .min(((self.duration * self.fps).round() as usize).saturating_sub(1));
+        let last = ((b * self.fps + 1e-9).floor() as usize).min(self.frames.saturating_sub(1));
         let out: Vec<f64> = (first..=last)
             .map(|f| f as f64 / self.fps)
             .filter(|t| *t >= a - 1e-12 && *t <= b + 1e-12)
@@ -109,6 +159,21 @@ impl Clock {
         }
     }
 
+    /// Whether t lies past the clip's end frames / fps, in the part of an aligned time tree
+    /// no frame is read from ([`Clock::aligned`]): the oracle's errors there count for nothing.
+    /// Never true of a clock whose tree is the clip.
+    #[must_use]
+    pub fn past_clip(&self, t: f64) -> bool {
+        self.fixed.is_none() && t * self.fps > self.frames as f64 + 1e-9
+    }
+
+    /// Middle of the clip, [0, frames / fps) (the frozen time of a frame-by-frame solve): where
+    /// the geometry is placed for choices made once for the whole solve.
+    #[must_use]
+    pub fn clip_mid(&self) -> f64 {
+        self.fixed.unwrap_or(0.5 * self.frames as f64 / self.fps)
+    }
+
     /// Middle of an interval.
     #[must_use]
     pub fn mid(&self, iv: Interval) -> f64 {
@@ -117,5 +182,58 @@ impl Clock {
         }
         let (a, b) = self.bounds(iv);
         0.5 * (a + b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every dyadic interval of level L = ⌈log₂ frames⌉ starts on a frame of an aligned clock
+    /// (its leaves are one frame each), for clips that are and are not a power of two long;
+    /// on the clip's own intervals frames fall inside leaves. `frame_times` reads no time past
+    /// the clip.
+    #[test]
+    fn an_aligned_clock_puts_every_frame_on_a_leaf_boundary() {
+        for frames in [1usize, 5, 12, 24, 32, 600] {
+            let level = frames.next_power_of_two().trailing_zeros() as u8;
+            let clock = Clock::aligned(frames, 24.0, level);
+            for index in 0..(1u32 << level) {
+                let (a, b) = clock.bounds(Interval { level, index });
+                assert!(
+                    ((a * 24.0) - f64::from(index)).abs() < 1e-9,
+                    "{frames}: {a}"
+                );
+                assert!(((b - a) * 24.0 - 1.0).abs() < 1e-9);
+            }
+            let all = clock.frame_times(Interval::ROOT);
+            assert_eq!(all.len(), frames, "{frames} frames read");
+            let past = Interval {
+                level,
+                index: (1u32 << level) - 1,
+            };
+            if frames < frames.next_power_of_two() {
+                assert!(
+                    clock.frame_times(past).is_empty(),
+                    "{frames}: past the clip"
+                );
+                assert!(clock.past_clip(clock.mid(past)));
+            }
+            assert!(!clock.past_clip(frames as f64 / 24.0) && !clock.past_clip(0.0));
+            let clip = Clock::clip(frames, 24.0, level);
+            let inside = (1..frames)
+                .filter(|&f| {
+                    let u = f as f64 * f64::from(1u32 << level) / frames as f64;
+                    (u - u.round()).abs() > 1e-9
+                })
+                .count();
+            assert_eq!(
+                inside > 0,
+                !frames.is_power_of_two(),
+                "{frames}: frames inside the clip's own leaves"
+            );
+            assert_eq!(clip.frame_times(Interval::ROOT).len(), frames);
+            assert!((clock.clip_mid() - clip.clip_mid()).abs() < 1e-12);
+        }
     }
 }

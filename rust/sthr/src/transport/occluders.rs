@@ -315,7 +315,7 @@ impl Transport {
         {
             return false;
         }
-        let t = self.clock.mid(Interval::ROOT);
+        let t = self.clock.clip_mid();
         let (fk, fl) = (self.place(pk, t), self.place(pl, t));
         let behind = |f: &PlacedFace, g: &PlacedFace| {
             let scale = (g.p[1] - g.p[0]).length().max((f.p[1] - f.p[0]).length());

@@ -452,12 +452,7 @@ mod tests {
             s.add_object(name, quad_mesh(corners), [0.5; 3], [0.0; 3], vec![IDENTITY]);
         }
         let st = Settings::default();
-        let clock = Clock {
-            duration: s.frames.duration(),
-            fps: s.frames.fps,
-            fixed: None,
-            max_level: 0,
-        };
+        let clock = Clock::clip(s.frames.count, s.frames.fps, 0);
         let tr = Transport::new(
             &s,
             clock,

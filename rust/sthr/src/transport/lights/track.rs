@@ -44,7 +44,11 @@ pub(super) fn lerp_track<T: Copy>(
 }
 
 /// The frame segment (i, s) of a track of n ≥ 2 values at time t: between frames i and i + 1
-/// at fraction s, and past the last frame along the last segment (s > 1).
+/// at fraction s, and past the last frame along the last segment (s > 1). A time tree aligned
+/// with the frames reaches past the clip ([`crate::transport::Clock::aligned`]); continued
+/// there, a linear ramp stays one polynomial over every interval (held flat, it put a kink at
+/// the clip's end into every fit across it: the linear emissive face of
+/// `examples/time_ramps.rs` went from 0 to 2 607 time splits and 14 s to 54 s).
 fn segment(n: usize, t: f64, fps: f64) -> (usize, f64) {
     let u = (t * fps).max(0.0);
     let i = (u.floor() as usize).min(n - 2);
@@ -267,6 +271,22 @@ pub(super) struct LightState {
 mod tests {
     use super::*;
     use crate::scene::Light;
+
+    /// A strength track is linear between frames and continues along its last segment past
+    /// the clip (the part of an aligned time tree past it, `Clock::aligned`), never below 0.
+    #[test]
+    fn a_strength_track_continues_its_last_segment_after_the_clip() {
+        let v = [[1.0], [3.0], [4.0]];
+        let at = |f: f64| strength_track(&v, f / 24.0, 24.0).expect("track")[0];
+        assert!((at(0.5) - 2.0).abs() < 1e-12);
+        assert!((at(2.0) - 4.0).abs() < 1e-12);
+        for f in [2.5, 3.0, 8.0, 100.0] {
+            assert!((at(f) - (2.0 + f)).abs() < 1e-9, "frame {f}: {}", at(f));
+        }
+        assert!((at(-1.0) - 1.0).abs() < 1e-12);
+        let down = [[4.0], [3.0]];
+        assert_eq!(strength_track(&down, 9.0 / 24.0, 24.0), Some([0.0]));
+    }
 
     /// `LightTrack::misses` is conservative: wherever it skips a polygon, every point of the
     /// polygon (corners and a 7 × 7 grid of it) gets nothing from the full evaluation, for
