@@ -37,11 +37,11 @@ impl Solver<'_> {
     /// The spread of an emitter's mean radiance over its space children, per channel:
     /// max_c |B̄_c − B̄_e| (mean coefficients), the bias of the mean a link to e delivers
     /// ([`Self::verdict`]). While time detail is on, an emitter split in time before space (a
-    /// face under a light switched on at mid-clip) gives the largest spread of its time
-    /// children over `iv`, each against its own mean and weighted by its share of `iv`:
-    /// otherwise a link to it saw no spread at
-    /// all, and what it lit stayed at the coarse emitter (the indirectly lit ceiling of
-    /// `examples/time_ramps.rs`, a spot switched off after frame 11, 15 % dark at every frame).
+    /// face under a light switched on at mid-clip) gives the spreads of its time children over
+    /// `iv`, each against its own mean, weighted by their shares of `iv`: otherwise a link to
+    /// it saw no spread at all, and what it lit stayed at the coarse emitter (the indirectly
+    /// lit ceiling of `examples/time_ramps.rs`, a spot switched off after frame 11, 15 % dark
+    /// at every frame).
     fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
         let el = self.h.get(e);
         let mut out = [0.0f64; 3];
@@ -94,8 +94,9 @@ impl Solver<'_> {
 
     /// P̄ over the clip's frames ÷ P̄ over the root interval's: 1 unless the time tree reaches
     /// past the clip ([`crate::transport::Clock::aligned`]). The radiance scale is measured on
-    /// the root's mean coefficients, which include the frames past the clip (the tracks held
-    /// there); this ratio makes it the clip's, as it is when the tree is the clip.
+    /// the root's mean coefficients, which include the frames past the clip (where the light
+    /// tracks continue their last segment); this ratio makes it the clip's, as it is when the
+    /// tree is the clip.
     pub(super) fn clip_over_root_power(&self) -> f64 {
         let clock = &self.tr.clock;
         let padded = (clock.duration * clock.fps).round() as usize;
