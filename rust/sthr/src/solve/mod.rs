@@ -187,13 +187,9 @@ fn lights_change(scene: &Scene) -> bool {
 /// the tree ([`Clock::aligned`]) when the lights change, over the clip itself otherwise.
 pub(crate) fn space_time_clock(scene: &Scene, settings: &Settings) -> Clock {
     let fr = scene.frames;
-    let max_level = settings.max_time_level.unwrap_or_else(|| {
-        let mut l = 0u8;
-        while (1usize << l) < fr.count {
-            l += 1;
-        }
-        l
-    });
+    let max_level = settings
+        .max_time_level
+        .unwrap_or_else(|| fr.count.max(1).next_power_of_two().trailing_zeros() as u8);
     if lights_change(scene) {
         Clock::aligned(fr.count, fr.fps, max_level)
     } else {
@@ -424,9 +420,10 @@ impl Solver<'_> {
             self.stats.converged = true;
             return Ok(());
         }
-        self.scale *= self.clip_over_root_power();
+        let power = self.power_per_frame();
+        self.scale *= self.clip_over_root_power(&power);
         self.eps = self.settings.threshold * self.scale;
-        self.brightness = self.brightness_profile();
+        self.brightness = self.brightness_profile(&power);
         self.build_profiles();
         let rho_max = self
             .rho

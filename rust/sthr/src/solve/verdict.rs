@@ -17,13 +17,13 @@ impl Solver<'_> {
     /// without end, and the cap keeps bright frames at the mean's error. One profile for the
     /// whole scene: a dim receiver of a ramping light beside a constant one gets the mixture's
     /// profile. Empty (ε(τ) = ε·scale exactly) when P is the same at every frame.
-    pub(super) fn brightness_profile(&self) -> Vec<f64> {
-        let clock = &self.tr.clock;
-        if clock.fixed.is_some() {
+    /// `power` is [`Self::power_per_frame`].
+    pub(super) fn brightness_profile(&self, power: &[f64]) -> Vec<f64> {
+        let frames = self.tr.clock.frames.max(1);
+        if power.len() < frames {
             return Vec::new();
         }
-        let frames = clock.frames.max(1);
-        let power = self.power_per_frame(frames);
+        let power = &power[..frames];
         if power.windows(2).all(|w| w[0] == w[1]) {
             return Vec::new();
         }
@@ -73,8 +73,14 @@ impl Solver<'_> {
         out
     }
 
-    /// The light the scene emits at frames 0..n ([`Transport::emitted_power_at`]).
-    fn power_per_frame(&self, n: usize) -> Vec<f64> {
+    /// The light the scene emits ([`Transport::emitted_power_at`]) at every frame the time tree
+    /// spans: the clip's, then those past it on an aligned tree. Empty for a frozen clock.
+    pub(super) fn power_per_frame(&self) -> Vec<f64> {
+        let clock = &self.tr.clock;
+        if clock.fixed.is_some() {
+            return Vec::new();
+        }
+        let n = ((clock.duration * clock.fps).round() as usize).max(clock.frames);
         let areas: Vec<f64> = (0..self.tr.patches.len())
             .map(|p| {
                 self.tr.region_area(
@@ -96,14 +102,13 @@ impl Solver<'_> {
     /// past the clip ([`crate::transport::Clock::aligned`]). The radiance scale is measured on
     /// the root's mean coefficients, which include the frames past the clip (where the light
     /// tracks continue their last segment); this ratio makes it the clip's, as it is when the
-    /// tree is the clip.
-    pub(super) fn clip_over_root_power(&self) -> f64 {
+    /// tree is the clip. `power` is [`Self::power_per_frame`].
+    pub(super) fn clip_over_root_power(&self, power: &[f64]) -> f64 {
         let clock = &self.tr.clock;
-        let padded = (clock.duration * clock.fps).round() as usize;
-        if clock.fixed.is_some() || padded <= clock.frames {
+        let padded = power.len();
+        if padded <= clock.frames {
             return 1.0;
         }
-        let power = self.power_per_frame(padded);
         let clip = power[..clock.frames].iter().sum::<f64>() / clock.frames as f64;
         let root = power.iter().sum::<f64>() / padded as f64;
         if clip > 0.0 && root > 0.0 {

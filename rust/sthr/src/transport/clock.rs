@@ -40,12 +40,13 @@ impl Clock {
     /// The clock of a clip whose time tree is aligned with its frames: root [0, 2^L / fps)
     /// with 2^L the next power of two ≥ `frames`, so that every frame f/fps is a boundary of
     /// the dyadic intervals of level L (leaves of one frame at `max_level` = L). Tracks are
-    /// linear between frames (held after the last), so every kink of a light's power is on a
-    /// frame, and a Legendre fit of order ≥ 2 over an L-level leaf reproduces a piecewise-linear
-    /// track exactly. On the clip's own dyadic intervals a frame falls inside a leaf (24 frames:
-    /// leaves of ¾ frame), and the fit of a light switched off after frame 11 reads about 0.96
-    /// of it there (notes/time-resolution.md, issue 21). The frames past the clip are never
-    /// read; the solver only spends on them what a constant stretch costs.
+    /// linear between frames, so every kink of a light's power is on a frame, and a Legendre
+    /// fit of order ≥ 2 over an L-level leaf reproduces a piecewise-linear track exactly. On
+    /// the clip's own dyadic intervals a frame falls inside a leaf (24 frames: leaves of ¾
+    /// frame), and the fit over the leaf holding a switch bleeds it into the frame before
+    /// (a light switched on after frame 11: 52–58 % off at frame 11, issue 21). The frames past
+    /// the clip are never read, and the oracle's errors there count for nothing
+    /// ([`Self::past_clip`]).
     #[must_use]
     pub fn aligned(frames: usize, fps: f64, max_level: u8) -> Self {
         let padded = frames.max(1).next_power_of_two();
@@ -143,7 +144,7 @@ impl Clock {
             return vec![t];
         }
         let (a, b) = self.bounds(iv);
-        if a * self.fps >= self.frames as f64 - 1e-9 && self.past_clip(b) {
+        if a * self.fps >= self.frames as f64 - 1e-9 {
             return Vec::new();
         }
         let first = (a * self.fps - 1e-9).ceil().max(0.0) as usize;
