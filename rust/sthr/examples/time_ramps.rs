@@ -12,7 +12,8 @@
 //!
 //! - `FAST=1`: one static solve, of the first frame, scaled to the others (exact: see below),
 //!   so that the worst is taken over every frame;
-//! - `REFEPS=x`: also compare both with a static solve at threshold x ("excess");
+//! - `REFEPS=x`: also compare both with a static solve at threshold x ("excess": how much
+//!   further from it space-time is than frame by frame, at worst; and each one's worst);
 //! - `PERFRAME=1`: every frame of every object against the (REFEPS) static solve;
 //! - `ALL=1`: every object at the five frames; `STATS=1`: the solve's statistics;
 //! - `FRAMES=n`: a clip of n frames (24);
@@ -172,6 +173,8 @@ fn main() {
     // The worst and the excess over every frame with FAST (each frame's static solve is the
     // first one scaled), over the five picks otherwise.
     let (mut worst, mut excess, mut worst_frame) = (0.0f64, f64::NEG_INFINITY, 0usize);
+    // Against the REFEPS solve: the worst |ratio − 1| of space-time and of frame by frame.
+    let (mut worst_st, mut worst_fbf) = (0.0f64, 0.0f64);
     let checked: Vec<(usize, Vec<[f64; 3]>)> = if fast {
         (0..frames).map(|f| (f, scaled(&refs[0], f))).collect()
     } else {
@@ -189,6 +192,8 @@ fn main() {
                 let e_st = (ma[i][0] / want - 1.0).abs();
                 let e_fbf = (mb[i][0] / want - 1.0).abs();
                 excess = excess.max(e_st - e_fbf);
+                worst_st = worst_st.max(e_st);
+                worst_fbf = worst_fbf.max(e_fbf);
             }
         }
     }
@@ -209,7 +214,12 @@ fn main() {
         }
     }
     let excess = if truth.is_some() {
-        format!(", excess over frame by frame {:+.1} %", 100.0 * excess)
+        format!(
+            ", excess over frame by frame {:+.1} % (worst against REFEPS: space-time {:.1} %, frame by frame {:.1} %)",
+            100.0 * excess,
+            100.0 * worst_st,
+            100.0 * worst_fbf
+        )
     } else {
         String::new()
     };

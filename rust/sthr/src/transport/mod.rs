@@ -320,10 +320,22 @@ impl Transport {
         dist: f64,
         facing_parallel: bool,
     ) -> Vec<(DVec3, f64)> {
-        let rule = self.rule(region);
-        let Region::Quad { u0, u1, v0, v1 } = *region else {
-            return face.sample_points(region, rule).collect();
-        };
+        let cells = self.receiver_cells(face, region, dist, facing_parallel);
+        self.receiver_points_in(face, region, cells.as_ref())
+    }
+
+    /// The cell breakpoints in [0, 1] along u and v of [`Self::receiver_points`] (None for a
+    /// triangle region, which takes the rule whole).
+    pub(crate) fn receiver_cells(
+        &self,
+        face: &PlacedFace,
+        region: &Region,
+        dist: f64,
+        facing_parallel: bool,
+    ) -> Option<(Vec<f64>, Vec<f64>)> {
+        if region.is_tri() {
+            return None;
+        }
         let (poly, _) = face.polygon(region);
         let lu = 0.5 * ((poly[1] - poly[0]).length() + (poly[2] - poly[3]).length());
         let lv = 0.5 * ((poly[3] - poly[0]).length() + (poly[2] - poly[1]).length());
@@ -352,7 +364,20 @@ impl Transport {
             let n = by_aspect.max(by_distance).clamp(1.0, 8.0) as usize;
             (0..=n).map(|i| i as f64 / n as f64).collect()
         };
-        let (bu, bv) = (breaks(lu, lv), breaks(lv, lu));
+        Some((breaks(lu, lv), breaks(lv, lu)))
+    }
+
+    /// [`Self::receiver_points`] on the cells of [`Self::receiver_cells`].
+    pub(crate) fn receiver_points_in(
+        &self,
+        face: &PlacedFace,
+        region: &Region,
+        cells: Option<&(Vec<f64>, Vec<f64>)>,
+    ) -> Vec<(DVec3, f64)> {
+        let rule = self.rule(region);
+        let (Region::Quad { u0, u1, v0, v1 }, Some((bu, bv))) = (*region, cells) else {
+            return face.sample_points(region, rule).collect();
+        };
         let mut out = Vec::with_capacity((bu.len() - 1) * (bv.len() - 1) * rule.points.len());
         for iu in bu.windows(2) {
             for iv in bv.windows(2) {

@@ -295,6 +295,12 @@ impl Transport {
             None => self.light_with(li, st, x, n, recv, p.two_sided, vis, n_cast),
         };
         let cast = std::cell::Cell::new(0u64);
+        // A still receiver's quadrature points change with t only through their cells (which
+        // follow the light's distance): the last cells' points are kept.
+        #[allow(clippy::type_complexity)]
+        let memo: std::cell::RefCell<
+            Option<(Option<(Vec<f64>, Vec<f64>)>, Vec<(DVec3, f64)>)>,
+        > = std::cell::RefCell::new(None);
         let eval_mean = |t: f64| -> [f64; 3] {
             let mut acc = [0.0; 3];
             let Some(st) = self.lights[li].state(t, self.clock.fps) else {
@@ -314,7 +320,18 @@ impl Transport {
             let dist = st
                 .position
                 .map_or(f64::INFINITY, |q| f.normal.dot(q - poly[0]).abs());
-            for (x, w) in self.receiver_points(&f, &ek.region, dist, false) {
+            let cells = self.receiver_cells(&f, &ek.region, dist, false);
+            let mut memo = memo.borrow_mut();
+            let fresh = match &*memo {
+                Some((kept, _)) => !static_recv || *kept != cells,
+                None => true,
+            };
+            if fresh {
+                let points = self.receiver_points_in(&f, &ek.region, cells.as_ref());
+                *memo = Some((cells, points));
+            }
+            let points = memo.as_ref().map_or(&[][..], |(_, p)| &p[..]);
+            for &(x, w) in points {
                 let v = gathered(&st, x, f.normal, vis.as_deref(), &mut n_cast);
                 for c in 0..3 {
                     acc[c] += w * v[c];

@@ -15,6 +15,8 @@ pub struct LightTrack {
     /// colour × intensity per frame.
     rgb: Vec<[f64; 3]>,
     cone_cos: f64,
+    /// The cone's half angle, acos(`cone_cos`) ([`Self::misses`]).
+    cone_half: f64,
     smooth: f64,
     /// Radius of a point or spot light's sphere (0: a point): soft shadows
     /// ([`Transport::sphere_fraction`]).
@@ -110,6 +112,7 @@ impl LightTrack {
             direction: dir,
             rgb,
             cone_cos,
+            cone_half: cone_cos.clamp(-1.0, 1.0).acos(),
             smooth,
             radius: match l.kind {
                 LightKind::Point | LightKind::Spot { .. } => l.radius,
@@ -188,8 +191,26 @@ impl LightTrack {
                 if r2 <= 0.0 {
                     return None;
                 }
+                // Most points a spot's transfer visits lie outside its cone or behind the
+                // receiver: they are rejected before the square root and the divisions. Both
+                // tests imply the exact ones below (the cone's with a margin of 1e-9 of cos²,
+                // for cones narrower than a half space, cos > 1e-3), so a point they let pass
+                // gets the same value as without them, bit for bit.
+                let nd = n.dot(d);
+                if nd <= 0.0 {
+                    return None;
+                }
+                if let (LightKind::Spot { .. }, Some(dir)) = (self.kind, st.direction) {
+                    let along = -dir.dot(d);
+                    if self.cone_cos > 1e-3
+                        && (along <= 0.0
+                            || along * along < self.cone_cos * self.cone_cos * r2 * (1.0 - 1e-9))
+                    {
+                        return None;
+                    }
+                }
                 let r = r2.sqrt();
-                let c = n.dot(d) / r;
+                let c = nd / r;
                 if c <= 0.0 {
                     return None;
                 }
@@ -252,8 +273,7 @@ impl LightTrack {
                     return false;
                 }
                 let axis_angle = (dir.dot(to_c) / dist).clamp(-1.0, 1.0).acos();
-                let half = self.cone_cos.clamp(-1.0, 1.0).acos();
-                axis_angle - (radius / dist).asin() > half + 1e-9
+                axis_angle - (radius / dist).asin() > self.cone_half + 1e-9
             }
         }
     }
@@ -352,5 +372,75 @@ mod tests {
                 "{kind:?}: {skipped} of {total} skipped"
             );
         }
+    }
+
+    /// A spot's gathered value is Blender's point-light irradiance times its cone mask,
+    /// I·cosθ/(π r²)·smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)), and zero outside
+    /// the cone and behind the receiver, at points spread over the cone's edge (within 1e-7 of
+    /// it in cos α, both sides): the early rejections of `gathered_from` reject only what the
+    /// full evaluation gives nothing, and leave every other value as the formula computes it.
+    #[test]
+    fn spot_values_at_and_near_the_cone_edge() {
+        let cone = 50f64.to_radians();
+        let light = Light {
+            name: "s".into(),
+            radius: 0.0,
+            kind: LightKind::Spot {
+                cone_angle: cone,
+                blend: 0.2,
+            },
+            position: vec![[0.0, 0.0, 2.0]],
+            direction: vec![[0.0, 0.0, -1.0]],
+            color: vec![[1.0; 3]],
+            intensity: vec![3.0],
+        };
+        let track = LightTrack::new(&light);
+        let st = track.state(0.0, 24.0).expect("colour track");
+        let p = DVec3::new(0.0, 0.0, 2.0);
+        let half = cone / 2.0;
+        let (c_cone, smooth) = (half.cos(), (1.0 - half.cos()) * 0.2);
+        let (mut lit, mut dark) = (0, 0);
+        for i in 0..400 {
+            // Angles from the axis across the edge, some within 1e-7 of it in cos α.
+            let u = f64::from(i) / 399.0;
+            let ca = if i % 2 == 0 {
+                c_cone + (u - 0.5) * 2e-7
+            } else {
+                c_cone + (u - 0.5) * 0.6
+            };
+            let alpha = ca.clamp(-1.0, 1.0).acos();
+            let phi = 0.37 * f64::from(i);
+            let dir = DVec3::new(
+                alpha.sin() * phi.cos(),
+                alpha.sin() * phi.sin(),
+                -alpha.cos(),
+            );
+            let x = p + dir * (1.0 + u);
+            for n in [DVec3::Z, -DVec3::Z, DVec3::new(0.3, 0.1, 0.9).normalize()] {
+                let d = p - x;
+                let r2 = d.length_squared();
+                let r = r2.sqrt();
+                let cos_x = n.dot(d) / r;
+                let cos_a = DVec3::new(0.0, 0.0, -1.0).dot(-d / r);
+                let want = if cos_x <= 0.0 || cos_a <= c_cone {
+                    None
+                } else {
+                    let v = ((cos_a - c_cone) / smooth).min(1.0);
+                    // In the evaluation's own order, so that the values compare bit for bit.
+                    let f = cos_x / r2 * (v * v * (3.0 - 2.0 * v));
+                    Some(3.0 * (f / std::f64::consts::PI))
+                };
+                let got = track.gathered_from(&st, x, n, 100.0).map(|(v, _)| v[0]);
+                match (want, got) {
+                    (None, None) => dark += 1,
+                    (Some(w), Some(g)) => {
+                        assert_eq!(w.to_bits(), g.to_bits(), "cos α {cos_a}: {g} vs {w}");
+                        lit += 1;
+                    }
+                    _ => panic!("cos α {cos_a}, n {n}: {got:?} vs {want:?}"),
+                }
+            }
+        }
+        assert!(lit > 200 && dark > 200, "lit {lit}, dark {dark}");
     }
 }
