@@ -46,6 +46,10 @@ pub struct ObjectInfo {
     pub hi: DVec3,
 }
 
+/// A quad region's receiver cells: breakpoints in [0, 1] along u and along v
+/// ([`Transport::receiver_cells`]).
+pub(crate) type CellBreaks = (Vec<f64>, Vec<f64>);
+
 /// Everything the kernels need, shared read-only by the worker threads.
 pub struct Transport {
     /// Detect time-constant kernels (DESIGN.md §5); off only to measure what it saves.
@@ -332,7 +336,7 @@ impl Transport {
         region: &Region,
         dist: f64,
         facing_parallel: bool,
-    ) -> Option<(Vec<f64>, Vec<f64>)> {
+    ) -> Option<CellBreaks> {
         if region.is_tri() {
             return None;
         }
@@ -372,7 +376,7 @@ impl Transport {
         &self,
         face: &PlacedFace,
         region: &Region,
-        cells: Option<&(Vec<f64>, Vec<f64>)>,
+        cells: Option<&CellBreaks>,
     ) -> Vec<(DVec3, f64)> {
         let rule = self.rule(region);
         let (Region::Quad { u0, u1, v0, v1 }, Some((bu, bv))) = (*region, cells) else {

@@ -297,10 +297,11 @@ impl Transport {
         let cast = std::cell::Cell::new(0u64);
         // A still receiver's quadrature points change with t only through their cells (which
         // follow the light's distance): the last cells' points are kept.
-        #[allow(clippy::type_complexity)]
-        let memo: std::cell::RefCell<
-            Option<(Option<(Vec<f64>, Vec<f64>)>, Vec<(DVec3, f64)>)>,
-        > = std::cell::RefCell::new(None);
+        struct Kept {
+            cells: Option<CellBreaks>,
+            points: Vec<(DVec3, f64)>,
+        }
+        let memo: std::cell::RefCell<Option<Kept>> = std::cell::RefCell::new(None);
         let eval_mean = |t: f64| -> [f64; 3] {
             let mut acc = [0.0; 3];
             let Some(st) = self.lights[li].state(t, self.clock.fps) else {
@@ -323,14 +324,14 @@ impl Transport {
             let cells = self.receiver_cells(&f, &ek.region, dist, false);
             let mut memo = memo.borrow_mut();
             let fresh = match &*memo {
-                Some((kept, _)) => !static_recv || *kept != cells,
+                Some(kept) => !static_recv || kept.cells != cells,
                 None => true,
             };
             if fresh {
                 let points = self.receiver_points_in(&f, &ek.region, cells.as_ref());
-                *memo = Some((cells, points));
+                *memo = Some(Kept { cells, points });
             }
-            let points = memo.as_ref().map_or(&[][..], |(_, p)| &p[..]);
+            let points = memo.as_ref().map_or(&[][..], |k| &k.points[..]);
             for &(x, w) in points {
                 let v = gathered(&st, x, f.normal, vis.as_deref(), &mut n_cast);
                 for c in 0..3 {
