@@ -104,12 +104,29 @@ impl Clock {
         frames_per_segment: f64,
         max_segments: usize,
     ) -> Vec<(f64, f64)> {
+        self.nodes_in(
+            iv,
+            rule,
+            self.segments(iv, frames_per_segment, max_segments),
+        )
+    }
+
+    /// S = clamp(⌈frames / frames_per_segment⌉, 1, max_segments): the segments of
+    /// [`Self::nodes`].
+    #[must_use]
+    pub fn segments(&self, iv: Interval, frames_per_segment: f64, max_segments: usize) -> usize {
+        ((self.frames_in(iv) / frames_per_segment).ceil() as usize).clamp(1, max_segments.max(1))
+    }
+
+    /// Composite Gauss nodes in time over `iv` on `segments` equal segments (at least 1), weights
+    /// summing to 1 ([`Self::nodes`]).
+    #[must_use]
+    pub fn nodes_in(&self, iv: Interval, rule: &Rule1, segments: usize) -> Vec<(f64, f64)> {
         if let Some(t) = self.fixed {
             return vec![(t, 1.0)];
         }
         let (a, b) = self.bounds(iv);
-        let segments = ((self.frames_in(iv) / frames_per_segment).ceil() as usize)
-            .clamp(1, max_segments.max(1));
+        let segments = segments.max(1);
         let h = (b - a) / segments as f64;
         let mut out = Vec::with_capacity(segments * rule.nodes.len());
         for k in 0..segments {

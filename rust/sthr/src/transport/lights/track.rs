@@ -18,6 +18,9 @@ pub struct LightTrack {
     /// The cone's half angle, acos(`cone_cos`) ([`Self::misses`]).
     cone_half: f64,
     smooth: f64,
+    /// The direction's accumulated turn in radians at each frame (`turn[0]` = 0), for the
+    /// angular travel over an interval ([`Self::light_segments`]).
+    turn: Vec<f64>,
     /// Radius of a point or spot light's sphere (0: a point): soft shadows
     /// ([`Transport::sphere_fraction`]).
     pub(super) radius: f64,
@@ -104,8 +107,15 @@ impl LightTrack {
             }
             _ => (-1.0, 0.0),
         };
+        let turn = std::iter::once(0.0)
+            .chain(dir.windows(2).scan(0.0, |acc, w| {
+                *acc += w[0].cross(w[1]).length().atan2(w[0].dot(w[1]));
+                Some(*acc)
+            }))
+            .collect();
         LightTrack {
             kind: l.kind,
+            turn,
             constant: all_same(&pos) && all_same(&dir) && rgb.windows(2).all(|w| w[0] == w[1]),
             dark: rgb.iter().all(|c| c.iter().all(|v| *v <= 0.0)),
             position: pos,
@@ -118,6 +128,41 @@ impl LightTrack {
                 LightKind::Point | LightKind::Spot { .. } => l.radius,
                 _ => 0.0,
             },
+        }
+    }
+
+    /// The time segments a light transfer over the frames [`f0`, `f1`] needs for the light's
+    /// own change, when its light reaches a still receiver unchanged but for its strength and a
+    /// spot's cone: None when the light moves (a changing position, or a sun's direction: the
+    /// shadows move with it), for an environment, and for a turning spot with a hard edge.
+    ///
+    /// A still point light, or a still spot whose direction does not turn, changes only its
+    /// strength (linear between frames): 1 segment. A turning spot changes a point's
+    /// irradiance only while its cone's soft edge, w = θ_c/2 − acos(cos(θ_c/2) + smooth)
+    /// wide in angle, passes over it: segments of at most 2w of turn, so that the four Gauss
+    /// nodes of a segment fall at most w/2 apart on the edge (the travel counted over whole
+    /// frames, from the direction's accumulated turn).
+    pub(super) fn light_segments(&self, f0: usize, f1: usize) -> Option<usize> {
+        let still = |v: &[DVec3]| v.windows(2).all(|w| w[0] == w[1]);
+        match self.kind {
+            LightKind::Point => still(&self.position).then_some(1),
+            LightKind::Sun => still(&self.direction).then_some(1),
+            LightKind::Environment => None,
+            LightKind::Spot { .. } => {
+                if !still(&self.position) {
+                    return None;
+                }
+                let n = self.turn.len();
+                if n < 2 {
+                    return Some(1);
+                }
+                let travel = self.turn[f1.min(n - 1)] - self.turn[f0.min(n - 1)];
+                if travel <= 0.0 {
+                    return Some(1);
+                }
+                let edge = self.cone_half - (self.cone_cos + self.smooth).min(1.0).acos();
+                (edge > 0.0).then(|| (travel / (2.0 * edge)).ceil().max(1.0) as usize)
+            }
         }
     }
 
@@ -379,6 +424,81 @@ mod tests {
     /// the cone and behind the receiver, at points spread over the cone's edge (within 1e-7 of
     /// it in cos α, both sides): the early rejections of `gathered_from` reject only what the
     /// full evaluation gives nothing, and leave every other value as the formula computes it.
+    /// A light transfer's own time segments (`LightTrack::light_segments`): one for a still
+    /// point light or a sun of fixed direction whatever their strength does; none (the frames'
+    /// rule) for a moving point, a turning sun, an environment and a turning hard-edged spot;
+    /// and for a spot turning at a steady rate, the fewest segments of at most 2w of turn each,
+    /// over any run of frames.
+    #[test]
+    fn a_light_asks_for_time_segments_by_its_own_change() {
+        let light = |kind, position: Vec<[f64; 3]>, direction: Vec<[f64; 3]>| {
+            LightTrack::new(&Light {
+                name: "l".into(),
+                radius: 0.0,
+                kind,
+                position,
+                direction,
+                color: vec![[1.0; 3]],
+                intensity: vec![1.0, 9.0, 2.0],
+            })
+        };
+        let down = vec![[0.0, 0.0, -1.0]];
+        let still = vec![[0.0, 0.0, 3.0]];
+        let moving = vec![[0.0, 0.0, 3.0], [0.5, 0.0, 3.0]];
+        let turning: Vec<[f64; 3]> = (0..200)
+            .map(|f| {
+                let a = 0.01 * f as f64;
+                [a.cos() * 0.8, a.sin() * 0.8, -0.6]
+            })
+            .collect();
+        let hard = LightKind::Spot {
+            cone_angle: 0.8,
+            blend: 0.0,
+        };
+        let soft = LightKind::Spot {
+            cone_angle: 0.8,
+            blend: 0.3,
+        };
+        let cases = [
+            (LightKind::Point, &still, &down, Some(1)),
+            (LightKind::Point, &moving, &down, None),
+            (LightKind::Sun, &still, &down, Some(1)),
+            (LightKind::Sun, &still, &turning, None),
+            (LightKind::Environment, &still, &down, None),
+            (hard, &still, &turning, None),
+            (hard, &still, &down, Some(1)),
+            (soft, &moving, &turning, None),
+        ];
+        for (kind, position, direction, want) in cases {
+            let got = light(kind, position.clone(), direction.clone()).light_segments(0, 40);
+            assert_eq!(got, want, "{kind:?}, {} positions", position.len());
+        }
+        let spot = light(soft, still, turning.clone());
+        // The direction turns about the vertical; its angle per frame is measured from the
+        // vectors themselves, independently of the track's accumulated turn.
+        let angle = |f: usize| {
+            let (a, b) = (
+                DVec3::from_array(turning[f]).normalize(),
+                DVec3::from_array(turning[f + 1]).normalize(),
+            );
+            a.dot(b).clamp(-1.0, 1.0).acos()
+        };
+        let half = 0.4f64;
+        let edge = half - (half.cos() + (1.0 - half.cos()) * 0.3).acos();
+        for (f0, f1) in [(0, 1), (0, 8), (3, 40), (0, 199), (150, 400)] {
+            let travel: f64 = (f0..f1.min(199)).map(angle).sum();
+            let s = spot.light_segments(f0, f1).expect("a soft spot") as f64;
+            assert!(
+                s * 2.0 * edge >= travel * (1.0 - 1e-9),
+                "{f0}..{f1}: {s} segments"
+            );
+            assert!(
+                s <= 1.0 || (s - 1.0) * 2.0 * edge < travel,
+                "{f0}..{f1}: {s} segments"
+            );
+        }
+    }
+
     #[test]
     fn spot_values_at_and_near_the_cone_edge() {
         let cone = 50f64.to_radians();
