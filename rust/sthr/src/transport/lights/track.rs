@@ -21,6 +21,9 @@ pub struct LightTrack {
     /// The direction's accumulated turn in radians at each frame (`turn[0]` = 0), for the
     /// angular travel over an interval ([`Self::light_segments`]).
     turn: Vec<f64>,
+    /// Whether the position, and the direction, are the same at every frame.
+    still_position: bool,
+    still_direction: bool,
     /// Radius of a point or spot light's sphere (0: a point): soft shadows
     /// ([`Transport::sphere_fraction`]).
     pub(super) radius: f64,
@@ -107,6 +110,7 @@ impl LightTrack {
             }
             _ => (-1.0, 0.0),
         };
+        let (still_position, still_direction) = (all_same(&pos), all_same(&dir));
         let turn = std::iter::once(0.0)
             .chain(dir.windows(2).scan(0.0, |acc, w| {
                 *acc += w[0].cross(w[1]).length().atan2(w[0].dot(w[1]));
@@ -116,7 +120,9 @@ impl LightTrack {
         LightTrack {
             kind: l.kind,
             turn,
-            constant: all_same(&pos) && all_same(&dir) && rgb.windows(2).all(|w| w[0] == w[1]),
+            constant: still_position && still_direction && rgb.windows(2).all(|w| w[0] == w[1]),
+            still_position,
+            still_direction,
             dark: rgb.iter().all(|c| c.iter().all(|v| *v <= 0.0)),
             position: pos,
             direction: dir,
@@ -143,20 +149,18 @@ impl LightTrack {
     /// nodes of a segment fall at most w/2 apart on the edge (the travel counted over whole
     /// frames, from the direction's accumulated turn).
     pub(super) fn light_segments(&self, f0: usize, f1: usize) -> Option<usize> {
-        let still = |v: &[DVec3]| v.windows(2).all(|w| w[0] == w[1]);
         match self.kind {
-            LightKind::Point => still(&self.position).then_some(1),
-            LightKind::Sun => still(&self.direction).then_some(1),
+            LightKind::Point => self.still_position.then_some(1),
+            LightKind::Sun => self.still_direction.then_some(1),
             LightKind::Environment => None,
             LightKind::Spot { .. } => {
-                if !still(&self.position) {
+                if !self.still_position {
                     return None;
                 }
-                let n = self.turn.len();
-                if n < 2 {
-                    return Some(1);
-                }
-                let travel = self.turn[f1.min(n - 1)] - self.turn[f0.min(n - 1)];
+                // `turn` has one entry per frame of the direction track, and at least one.
+                let last = self.turn.len().saturating_sub(1);
+                let at = |f: usize| self.turn.get(f.min(last)).copied().unwrap_or(0.0);
+                let travel = at(f1) - at(f0);
                 if travel <= 0.0 {
                     return Some(1);
                 }
@@ -419,11 +423,6 @@ mod tests {
         }
     }
 
-    /// A spot's gathered value is Blender's point-light irradiance times its cone mask,
-    /// I·cosθ/(π r²)·smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)), and zero outside
-    /// the cone and behind the receiver, at points spread over the cone's edge (within 1e-7 of
-    /// it in cos α, both sides): the early rejections of `gathered_from` reject only what the
-    /// full evaluation gives nothing, and leave every other value as the formula computes it.
     /// A light transfer's own time segments (`LightTrack::light_segments`): one for a still
     /// point light or a sun of fixed direction whatever their strength does; none (the frames'
     /// rule) for a moving point, a turning sun, an environment and a turning hard-edged spot;
@@ -499,6 +498,11 @@ mod tests {
         }
     }
 
+    /// A spot's gathered value is Blender's point-light irradiance times its cone mask,
+    /// I·cosθ/(π r²)·smoothstep((cos α − cos(θ_c/2)) / ((1 − cos(θ_c/2))·blend)), and zero outside
+    /// the cone and behind the receiver, at points spread over the cone's edge (within 1e-7 of
+    /// it in cos α, both sides): the early rejections of `gathered_from` reject only what the
+    /// full evaluation gives nothing, and leave every other value as the formula computes it.
     #[test]
     fn spot_values_at_and_near_the_cone_edge() {
         let cone = 50f64.to_radians();
