@@ -15,7 +15,7 @@
 //! - `REFEPS=x`: also compare both with a static solve at threshold x ("excess": how much
 //!   further from it space-time is than frame by frame, at worst; and each one's worst);
 //! - `PERFRAME=1`: every frame of every object against the (REFEPS) static solve;
-//! - `ALL=1`: every object at the five frames; `STATS=1`: the solve's statistics;
+//! - `ALL=1`: every object at the five frames; `STATS=1`: the solves' statistics;
 //! - `FRAMES=n`: a clip of n frames (24);
 //! - `NOCL=1`: without clustering; `BLACK=a,b`: only objects a, b reflect (default the floor).
 //!
@@ -117,9 +117,14 @@ fn main() {
             threshold,
             ..st.clone()
         };
-        solve(&sf, &s, &Progress::new())
-            .expect("solve")
-            .object_means(0)
+        let r = solve(&sf, &s, &Progress::new()).expect("solve");
+        if std::env::var("STATS").is_ok() {
+            eprintln!(
+                "static f{f} eps {threshold}: links {} elements {} leaves {} scale {}",
+                r.stats.links, r.stats.elements, r.stats.leaves, r.stats.radiance_scale
+            );
+        }
+        r.object_means(0)
     };
     // FAST=1: one static solve, of the first frame, scaled by each frame's strength (the solve
     // is linear in the light's strength and ε is relative to the scale, so a static solve at

@@ -34,6 +34,18 @@ impl Solver<'_> {
             // reflected radiance ρ·Σ_l |I_kl| stays below cutoff·ε at all times cannot err by
             // more than that together, and are kept as they are.
             let cutoff = self.settings.transfer_cutoff * self.eps;
+            // (Only while time detail is on: for lights of constant power that move, as on
+            // SPOTS, it took 15 % more time, 22 % more links, for an effect not yet measured
+            // against a reference; see docs/algorithm.md.)
+            let in_time_tree: Vec<bool> = if self.time_detail() {
+                self.split_in_time_below()
+                    .iter()
+                    .zip(&self.h.elements)
+                    .map(|(t, e)| *t || e.interval.level > 0)
+                    .collect()
+            } else {
+                vec![false; self.h.elements.len()]
+            };
             let verdicts: Vec<(Verdict, Option<[f32; 3]>)> = {
                 let this = &*self;
                 pending
@@ -52,10 +64,18 @@ impl Solver<'_> {
                         // of what its members gather).
                         let v = this.link_value(l);
                         let mine = (0..3).map(|ch| v[ch][0]).sum::<f64>();
-                        // For a link with a cluster end, what the receiving faces gather in
-                        // all (pushed from their ancestors' links and pulled from their
-                        // descendants' since the last push-pull: their reflected radiance over
-                        // ρ) when that is more than the links landing on them carry.
+                        // For a link with a cluster end, and for a receiver in a tree split
+                        // in time while time detail is on, what the receiving faces gather in all (pushed from their
+                        // ancestors' links and pulled from their descendants' since the last
+                        // push-pull: their reflected radiance over ρ) when that is more than
+                        // the links landing on them carry. A receiver split in time keeps its
+                        // links over its whole interval while its time children gather over
+                        // theirs (links move down only at space splits), so the links landing
+                        // on one element are a part of its light: charged against that part
+                        // alone, the emitter-spread biases of the two levels added up to twice
+                        // ε, and the bright frames of a face switched off at mid-clip came out
+                        // 4.4 % dark in Cornell (1.0 % with this, frame by frame 1.1 %:
+                        // `examples/time_ramps.rs off 2 0.05 emitter`).
                         let cluster_link = is_cluster(l.receiver)
                             || matches!(l.source, Source::Element(e) if is_cluster(e));
                         let (deposit, total) =
@@ -63,7 +83,7 @@ impl Solver<'_> {
                                 .iter()
                                 .fold((0.0, 0.0), |(d, t), &(m, w)| {
                                     let mut g = gathered[m as usize];
-                                    if cluster_link {
+                                    if cluster_link || in_time_tree[m as usize] {
                                         g = g.max(this.irradiance_of(m));
                                     }
                                     (d + w * mine, t + g)
@@ -213,16 +233,7 @@ impl Solver<'_> {
     /// factor ḡ) whose emitter is split in time somewhere below and covers the receiver's
     /// interval, in element order.
     pub(super) fn budget_receivers(&self) -> Vec<(ElemId, Vec<(ElemId, f64)>)> {
-        // Whether each element's subtree is split in time (children before parents).
-        let mut timed = vec![false; self.h.elements.len()];
-        for i in self.h.post_order() {
-            let i = i as usize;
-            timed[i] = match self.h.elements[i].children {
-                Children::Time(_) => true,
-                Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
-                Children::None => false,
-            };
-        }
+        let timed = self.split_in_time_below();
         let mut by_recv: std::collections::BTreeMap<ElemId, Vec<(ElemId, f64)>> =
             std::collections::BTreeMap::new();
         for l in &self.links {
@@ -240,6 +251,20 @@ impl Solver<'_> {
             }
         }
         by_recv.into_iter().collect()
+    }
+
+    /// Whether each element's subtree (itself included) is split in time.
+    pub(super) fn split_in_time_below(&self) -> Vec<bool> {
+        let mut timed = vec![false; self.h.elements.len()];
+        for i in self.h.post_order() {
+            let i = i as usize;
+            timed[i] = match self.h.elements[i].children {
+                Children::Time(_) => true,
+                Children::Space(ids) => ids.iter().any(|&c| timed[c as usize]),
+                Children::None => false,
+            };
+        }
+        timed
     }
 
     /// The time leaves of `receivers` over their temporal budget that can still be halved.

@@ -165,3 +165,80 @@ fn emitters_split_in_time_first_are_refined_in_space() {
         }
     });
 }
+
+/// The emitter-spread biases a face's light carries, summed over every level of its time tree,
+/// stay within the threshold (`Solver::verdict`): a receiver split in time keeps its links over
+/// its whole interval while its time children gather over theirs, so a leaf is lit by links at
+/// itself and at its time ancestors. Each link's spread bias ρ·ḡ·ΔB̄ (`Solver::space_spread`)
+/// is charged 1/share times, its share of what the receiver gathers in all; kept, it is at
+/// most share · ε(T_k), ε(T_k) the threshold at the receiver's mean brightness. Summed over the
+/// links that reach a leaf, Σ_l ρ·ḡ_l·ΔB̄_l / ε(T_{k_l}) ≤ Σ_l share_l = 1, with the shares and
+/// spreads of the last refinement pass; the radiance moves on by less than half the threshold
+/// after it (else it is refined again), hence the allowance 1 + threshold. With each link's
+/// share taken of the links at its own element only, the worst leaf of this scene carried 1.09
+/// budgets (and every surface of `examples/time_ramps.rs -- off 2 0.05 emitter` was 2–4 %
+/// dark over the bright half, against 1 % frame by frame); now 0.34.
+#[test]
+fn spread_biases_over_a_time_tree_stay_within_the_threshold() {
+    let switched_off = |scene: &mut Scene, frames: usize| {
+        let scale = (0..frames)
+            .map(|f| if 2 * f >= frames { 1.0 } else { 9.0 })
+            .collect();
+        crate::scenes::add_ceiling_lamp(scene, scale);
+    };
+    solved(2, switched_off, |s| {
+        // Per receiver element: Σ over its element links of spread / ε(T_k).
+        let mut used = vec![0.0f64; s.h.elements.len()];
+        for l in &s.links {
+            let Source::Element(e) = l.source else {
+                continue;
+            };
+            if is_cluster(e) || is_cluster(l.receiver) {
+                continue;
+            }
+            let k = s.h.get(l.receiver);
+            let rho = s.rho[k.patch as usize];
+            let spread = s
+                .space_spread(e, k.interval)
+                .iter()
+                .zip(rho)
+                .map(|(d, r)| r * l.coef[0][0] * d)
+                .fold(0.0, f64::max);
+            let eps_k = s.eps * s.brightness_mean(&s.tr.clock.control_times(k.interval));
+            used[l.receiver as usize] += spread / eps_k;
+        }
+        // Per leaf: what its element and its ancestors used.
+        let mut worst: f64 = 0.0;
+        let mut levels_seen = false;
+        for id in s.h.post_order() {
+            if s.h.get(id).children != Children::None {
+                continue;
+            }
+            let (mut sum, mut a, mut levels) = (0.0, id, 0);
+            loop {
+                if used[a as usize] > 0.0 {
+                    sum += used[a as usize];
+                    levels += 1;
+                }
+                let p = s.h.get(a).parent;
+                // A root's parent is u32::MAX, past DETACHED.
+                if p >= crate::hierarchy::DETACHED {
+                    break;
+                }
+                a = p;
+            }
+            levels_seen |= levels > 1;
+            worst = worst.max(sum);
+        }
+        eprintln!("worst leaf: {worst:.2} budgets");
+        assert!(
+            levels_seen,
+            "no leaf lit by links at two levels of its tree"
+        );
+        let allowed = 1.0 + s.settings.threshold;
+        assert!(
+            worst <= allowed,
+            "a leaf carries {worst:.2} spread budgets (allowed {allowed:.2})"
+        );
+    });
+}

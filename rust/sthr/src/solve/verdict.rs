@@ -42,7 +42,7 @@ impl Solver<'_> {
     /// it saw no spread at all, and what it lit stayed at the coarse emitter (the indirectly
     /// lit ceiling of `examples/time_ramps.rs`, a spot switched off after frame 11, 15 % dark
     /// at every frame).
-    fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
+    pub(super) fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
         let el = self.h.get(e);
         let mut out = [0.0f64; 3];
         match el.children {
@@ -138,7 +138,7 @@ impl Solver<'_> {
     }
 
     /// The mean of the brightness profile at `times`.
-    fn brightness_mean(&self, times: &[f64]) -> f64 {
+    pub(super) fn brightness_mean(&self, times: &[f64]) -> f64 {
         times.iter().map(|&t| self.brightness_at(t)).sum::<f64>() / times.len() as f64
     }
 
