@@ -169,7 +169,7 @@ fn emitters_split_in_time_first_are_refined_in_space() {
 /// The emitter-spread biases a face's light carries, summed over every level of its time tree,
 /// stay within the threshold (`Solver::verdict`): a receiver split in time keeps its links over
 /// its whole interval while its time children gather over theirs, so a leaf is lit by links at
-/// itself and at its time ancestors. Each link's spread bias ρ·ḡ·ΔB̄ (`Solver::space_spread`)
+/// itself and at its time ancestors. Each link's spread bias ρ·ḡ·ΔB̄ (`Solver::spread_bias`)
 /// is charged 1/share times, its share of what the receiver gathers in all; kept, it is at
 /// most share · ε(T_k), ε(T_k) the threshold at the receiver's mean brightness. Summed over the
 /// links that reach a leaf, Σ_l ρ·ḡ_l·ΔB̄_l / ε(T_{k_l}) ≤ Σ_l share_l = 1, with the shares and
@@ -196,16 +196,9 @@ fn spread_biases_over_a_time_tree_stay_within_the_threshold() {
             if is_cluster(e) || is_cluster(l.receiver) {
                 continue;
             }
-            let k = s.h.get(l.receiver);
-            let rho = s.rho[k.patch as usize];
-            let spread = s
-                .space_spread(e, k.interval)
-                .iter()
-                .zip(rho)
-                .map(|(d, r)| r * l.coef[0][0] * d)
-                .fold(0.0, f64::max);
-            let eps_k = s.eps * s.brightness_mean(&s.tr.clock.control_times(k.interval));
-            used[l.receiver as usize] += spread / eps_k;
+            let iv = s.h.get(l.receiver).interval;
+            let eps_k = s.eps * s.brightness_mean(&s.tr.clock.control_times(iv));
+            used[l.receiver as usize] += s.spread_bias(l, e) / eps_k;
         }
         // Per leaf: what its element and its ancestors used.
         let mut worst: f64 = 0.0;

@@ -42,7 +42,7 @@ impl Solver<'_> {
     /// it saw no spread at all, and what it lit stayed at the coarse emitter (the indirectly
     /// lit ceiling of `examples/time_ramps.rs`, a spot switched off after frame 11, 15 % dark
     /// at every frame).
-    pub(super) fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
+    fn space_spread(&self, e: ElemId, iv: Interval) -> [f64; 3] {
         let el = self.h.get(e);
         let mut out = [0.0f64; 3];
         match el.children {
@@ -71,6 +71,17 @@ impl Solver<'_> {
             _ => {}
         }
         out
+    }
+
+    /// The emitter-spread bias of element link `l` from `e`: max_ch ρ_ch · ḡ · ΔB̄_ch, ḡ the
+    /// link's mean factor and ΔB̄ [`Self::space_spread`] over the receiver's interval.
+    pub(super) fn spread_bias(&self, l: &Link, e: ElemId) -> f64 {
+        let k = self.h.get(l.receiver);
+        self.space_spread(e, k.interval)
+            .iter()
+            .zip(self.rho[k.patch as usize])
+            .map(|(d, r)| r * l.coef[0][0] * d)
+            .fold(0.0, f64::max)
     }
 
     /// The light the scene emits ([`Transport::emitted_power_at`]) at every frame the time tree
@@ -455,12 +466,7 @@ impl Solver<'_> {
                 // irradiance times the emitter's relative spread). Charged once per link, the
                 // Cornell ceiling, lit only indirectly, came out 17 % darker at the default ε
                 // than at ε/25.
-                let spread = self
-                    .space_spread(e, ek.interval)
-                    .iter()
-                    .zip(rho)
-                    .map(|(d, r)| r * l.coef[0][0] * d)
-                    .fold(0.0, f64::max);
+                let spread = self.spread_bias(l, e);
                 // Over time the spread is a time mean: held to ε at the receiver's mean
                 // brightness, as its control errors are at each time (else the dim half of a
                 // light switched off at mid-clip kept the coarse emitters of a static solve at
