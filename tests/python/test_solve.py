@@ -223,10 +223,15 @@ def test_solve_releases_the_gil(large_scene):
 
 CTRL_C_CHILD = textwrap.dedent(
     """
-    import sys, time
+    import faulthandler, signal, sys, time
     sys.path.insert(0, {here!r})
     import scenes, sthr
     scene = scenes.large_animated_scene()
+    # For a failure report: how SIGINT reaches this process, and where it is 15 s on.
+    blocked = sorted(int(x) for x in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+    print("SIGINT handler", signal.getsignal(signal.SIGINT), "blocked", blocked,
+          file=sys.stderr, flush=True)
+    faulthandler.dump_traceback_later(15, file=sys.stderr)
     print("READY", flush=True)
     t0 = time.monotonic()
     try:
@@ -252,7 +257,12 @@ def test_ctrl_c_cancels_blocking_solve():
         time.sleep(0.7)
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
+        try:
+            out, err = proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, err = proc.communicate()
+            pytest.fail(f"no answer 20 s after SIGINT: stdout {out!r}, stderr {err!r}")
         done = time.monotonic()
     finally:
         if proc.poll() is None:
