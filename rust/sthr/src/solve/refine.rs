@@ -37,15 +37,13 @@ impl Solver<'_> {
             // (Only while time detail is on: for lights of constant power that move, as on
             // SPOTS, it took 15 % more time, 22 % more links, for an effect not yet measured
             // against a reference; see docs/algorithm.md.)
-            let in_time_tree: Vec<bool> = if self.time_detail() {
+            let in_time_tree: Option<Vec<bool>> = self.time_detail().then(|| {
                 self.split_in_time_below()
                     .iter()
                     .zip(&self.h.elements)
                     .map(|(t, e)| *t || e.interval.level > 0)
                     .collect()
-            } else {
-                vec![false; self.h.elements.len()]
-            };
+            });
             let verdicts: Vec<(Verdict, Option<[f32; 3]>)> = {
                 let this = &*self;
                 pending
@@ -65,10 +63,10 @@ impl Solver<'_> {
                         let v = this.link_value(l);
                         let mine = (0..3).map(|ch| v[ch][0]).sum::<f64>();
                         // For a link with a cluster end, and for a receiver in a tree split
-                        // in time while time detail is on, what the receiving faces gather in all (pushed from their
-                        // ancestors' links and pulled from their descendants' since the last
-                        // push-pull: their reflected radiance over ρ) when that is more than
-                        // the links landing on them carry. A receiver split in time keeps its
+                        // in time while time detail is on, what the receiving faces gather in
+                        // all (pushed from their ancestors' links and pulled from their
+                        // descendants' since the last push-pull: their reflected radiance over
+                        // ρ) when that is more than the links landing on them carry. A receiver split in time keeps its
                         // links over its whole interval while its time children gather over
                         // theirs (links move down only at space splits), so the links landing
                         // on one element are a part of its light: charged against that part
@@ -83,7 +81,9 @@ impl Solver<'_> {
                                 .iter()
                                 .fold((0.0, 0.0), |(d, t), &(m, w)| {
                                     let mut g = gathered[m as usize];
-                                    if cluster_link || in_time_tree[m as usize] {
+                                    let timed =
+                                        in_time_tree.as_ref().is_some_and(|v| v[m as usize]);
+                                    if cluster_link || timed {
                                         g = g.max(this.irradiance_of(m));
                                     }
                                     (d + w * mine, t + g)

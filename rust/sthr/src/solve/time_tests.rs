@@ -62,6 +62,17 @@ fn lamp(
     }
 }
 
+/// An emissive quad under the ceiling ([`crate::scenes::add_ceiling_lamp`]) whose
+/// `emission_scale` is `first` over the first half of the clip and `then` over the second.
+fn switched_lamp(first: f64, then: f64) -> impl FnOnce(&mut Scene, usize) {
+    move |scene, frames| {
+        let scale = (0..frames)
+            .map(|f| if 2 * f >= frames { then } else { first })
+            .collect();
+        crate::scenes::add_ceiling_lamp(scene, scale);
+    }
+}
+
 /// The temporal budget holds when the solve ends, not only when it was last checked: a
 /// Cornell box lit through its open front by a sun whose strength follows a smoothstep
 /// (every wall lit by what the floor reflects), M2 and M3 at the default threshold. After
@@ -141,13 +152,7 @@ fn light_links_hold_their_temporal_bias() {
 /// as its mean, 17–20 % dark, `examples/time_ramps.rs -- step 2 0.05 emitter`.)
 #[test]
 fn emitters_split_in_time_first_are_refined_in_space() {
-    let switched_on = |scene: &mut Scene, frames: usize| {
-        let scale = (0..frames)
-            .map(|f| if 2 * f >= frames { 9.0 } else { 1.0 })
-            .collect();
-        crate::scenes::add_ceiling_lamp(scene, scale);
-    };
-    solved(2, switched_on, |s| {
+    solved(2, switched_lamp(1.0, 9.0), |s| {
         assert!(
             s.stats.space_over_time > 0,
             "no space split put above a time split"
@@ -180,13 +185,7 @@ fn emitters_split_in_time_first_are_refined_in_space() {
 /// dark over the bright half, against 1 % frame by frame); now 0.34.
 #[test]
 fn spread_biases_over_a_time_tree_stay_within_the_threshold() {
-    let switched_off = |scene: &mut Scene, frames: usize| {
-        let scale = (0..frames)
-            .map(|f| if 2 * f >= frames { 1.0 } else { 9.0 })
-            .collect();
-        crate::scenes::add_ceiling_lamp(scene, scale);
-    };
-    solved(2, switched_off, |s| {
+    solved(2, switched_lamp(9.0, 1.0), |s| {
         // Per receiver element: Σ over its element links of spread / ε(T_k).
         let mut used = vec![0.0f64; s.h.elements.len()];
         for l in &s.links {
