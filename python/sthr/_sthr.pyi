@@ -39,6 +39,7 @@ class _SettingsDict(TypedDict):
     shaft_culling: bool
     final_gather: bool
     gather_tolerance: float
+    leaf_shapes: bool
 
 class Error(Exception):
     """Base class of every error raised by sthr.
@@ -183,6 +184,7 @@ class Settings:
     shaft_culling: bool
     final_gather: bool
     gather_tolerance: float
+    leaf_shapes: bool
 
     def __init__(
         self,
@@ -207,6 +209,7 @@ class Settings:
         shaft_culling: bool = ...,
         final_gather: bool = ...,
         gather_tolerance: float = ...,
+        leaf_shapes: bool = ...,
     ) -> None: ...
     @staticmethod
     def preview() -> Settings:

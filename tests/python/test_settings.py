@@ -14,7 +14,7 @@ FIELDS = [
     "tolerance", "space_points", "time_points", "visibility_points", "threads",
     "smoothing_angle", "max_time_level", "memory_budget_mb", "clustering",
     "clustering_min_faces", "skip_constant_kernels", "shaft_culling", "final_gather",
-    "gather_tolerance",
+    "gather_tolerance", "leaf_shapes",
 ]
 
 
@@ -43,7 +43,7 @@ def test_every_field_is_a_keyword_and_attribute():
         "time_points": 6, "visibility_points": 3, "threads": 2, "smoothing_angle": 0.25,
         "max_time_level": 4, "memory_budget_mb": 100.0, "clustering": True,
         "clustering_min_faces": 50, "skip_constant_kernels": False, "shaft_culling": False,
-        "final_gather": True, "gather_tolerance": 0.5,
+        "final_gather": True, "gather_tolerance": 0.5, "leaf_shapes": True,
     }
     assert sorted(values) == sorted(FIELDS)
     s = sthr.Settings(**values)

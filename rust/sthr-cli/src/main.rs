@@ -120,6 +120,11 @@ struct SolveArgs {
     /// Turn off shaft culling of shadow rays (to measure what it saves).
     #[arg(long)]
     no_shaft_culling: bool,
+    /// With --final-gather: read a leaf emitter close to the gathered point with its shape (the
+    /// radiance its links deliver over its quarters) rather than its mean: rooms' corners and
+    /// contact edges come out right, at a high cost in output time (see docs/algorithm.md).
+    #[arg(long)]
+    leaf_shapes: bool,
     /// Keep links whose reflected radiance stays below this fraction of ε unrefined (default 0:
     /// off; see docs/algorithm.md).
     #[arg(long)]
@@ -293,6 +298,7 @@ fn solve(args: &SolveArgs) -> Result<()> {
     }
     settings.skip_constant_kernels = !args.no_skip_constant;
     settings.shaft_culling = !args.no_shaft_culling;
+    settings.leaf_shapes = args.leaf_shapes;
     if let Some(c) = args.transfer_cutoff {
         settings.transfer_cutoff = c;
     }

@@ -8,7 +8,7 @@ use crate::convert::json_to_py;
 use crate::errors::{guard, invalid_settings, py_result};
 
 /// The names of the settings, in the order of the Rust struct.
-pub(crate) const FIELDS: [&str; 20] = [
+pub(crate) const FIELDS: [&str; 21] = [
     "method",
     "order",
     "threshold",
@@ -29,6 +29,7 @@ pub(crate) const FIELDS: [&str; 20] = [
     "shaft_culling",
     "final_gather",
     "gather_tolerance",
+    "leaf_shapes",
 ];
 
 /// Solver settings. ``Settings(**kwargs)`` starts from the default-quality preset and sets each
@@ -142,6 +143,11 @@ fn set_field(s: &mut sthr::Settings, name: &str, value: &Bound<'_, PyAny>) -> Py
             s.shaft_culling = value
                 .extract::<bool>()
                 .map_err(|_| PyTypeError::new_err("setting 'shaft_culling' must be a bool"))?
+        }
+        "leaf_shapes" => {
+            s.leaf_shapes = value
+                .extract::<bool>()
+                .map_err(|_| PyTypeError::new_err("setting 'leaf_shapes' must be a bool"))?
         }
         "final_gather" => {
             s.final_gather = value
@@ -406,6 +412,18 @@ impl PySettings {
     #[setter]
     fn set_skip_constant_kernels(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
         self.update(py, "skip_constant_kernels", v)
+    }
+
+    /// With the final gather, read a leaf emitter close to a corner with its shape (the
+    /// radiance its links deliver over its quarters) rather than its mean (default off: right
+    /// corners and contact edges at a high cost in output time; see docs/algorithm.md).
+    #[getter]
+    fn leaf_shapes(&self) -> bool {
+        self.inner.leaf_shapes
+    }
+    #[setter]
+    fn set_leaf_shapes(&mut self, py: Python<'_>, v: &Bound<'_, PyAny>) -> PyResult<()> {
+        self.update(py, "leaf_shapes", v)
     }
 
     /// Skip shadow rays that no geometry can block (shaft culling; default on, identical

@@ -77,6 +77,13 @@ pub struct Settings {
     /// 0 reads every emitter down to its leaves; a huge value reads each link's emitter as its
     /// mean.
     pub gather_tolerance: f64,
+    /// The final gather reads a leaf emitter close to the gathered point with its shape: the
+    /// radiance its own links deliver at its four quarters, about its mean
+    /// ([`crate::transport::Transport::point_from_subtree`]), where the kernel from the point
+    /// is uneven over it (a room's corners and contact edges). Off by default: on the
+    /// Blender parity rows it brings every room within 1.1 % of Cycles (the Add Shader room
+    /// from 2.2 %), but it made the lit room's 24-frame bake 23× slower (docs/algorithm.md).
+    pub leaf_shapes: bool,
 }
 
 impl Default for Settings {
@@ -102,6 +109,7 @@ impl Default for Settings {
             shaft_culling: true,
             final_gather: false,
             gather_tolerance: 0.01,
+            leaf_shapes: false,
         }
     }
 }

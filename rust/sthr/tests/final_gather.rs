@@ -359,3 +359,100 @@ fn a_vertex_inside_a_flat_surface_is_gathered_at_the_vertex() {
         assert!((v - want).abs() < 1e-6 * want, "{v} vs {want}");
     }
 }
+
+/// A point 1 cm from a wall that a lamp lights unevenly, the wall one leaf: the final gather
+/// reads the wall with its shape (`Settings::leaf_shapes`), the radiance its light link
+/// delivers at its quarters, quartered again where the point still sees them unevenly
+/// (`Transport::point_from_subtree`), instead of its mean. Closed form: the probe's radiance
+/// ρ_p (E(x)/π + Σ_cells F(x → cell) B_W(cell)), B_W(y) = ρ_W I cosθ_y / (π r²), over
+/// 256 × 256 cells of the wall with Lambert's exact point-to-polygon factors. The probe's
+/// ρ_p = 10⁻³ keeps what it reflects onto the wall (≤ 10⁻³ of B_W) out of the balance, and
+/// `min_area_fraction = 1` keeps both faces one element each.
+#[test]
+fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
+    use glam::DVec3;
+    use sthr::geometry::point_to_polygon;
+    use sthr::scenes::quad_mesh;
+    let (rho_w, rho_p, intensity) = (0.5, 1e-3, 1.0);
+    let lamp = DVec3::new(0.3, 0.5, 0.15);
+    let mut scene = Scene::new(1, 1, 24.0);
+    // The wall x = 0, y, z ∈ [0, 1], facing +x.
+    scene.add_object(
+        "wall",
+        quad_mesh([
+            [0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 1.0, 1.0],
+            [0.0, 0.0, 1.0],
+        ]),
+        [rho_w; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    // A 5 cm probe on the floor at the wall's foot, facing up.
+    scene.add_object(
+        "probe",
+        quad_mesh([
+            [0.0, 0.475, 0.0],
+            [0.05, 0.475, 0.0],
+            [0.05, 0.525, 0.0],
+            [0.0, 0.525, 0.0],
+        ]),
+        [rho_p; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    scene.lights.push(Light {
+        name: "lamp".into(),
+        kind: LightKind::Point,
+        position: vec![lamp.to_array()],
+        direction: vec![],
+        color: vec![[1.0; 3]],
+        intensity: vec![intensity],
+        radius: 0.0,
+    });
+    let x = DVec3::new(0.01, 0.5, 0.0);
+    let wall_radiance = |y: DVec3| {
+        let d = lamp - y;
+        rho_w * intensity * (d.x / d.length()) / (PI * d.length_squared())
+    };
+    let n = 256;
+    let mut from_wall = 0.0;
+    for i in 0..n {
+        for j in 0..n {
+            let (y0, y1) = (i as f64 / n as f64, (i + 1) as f64 / n as f64);
+            let (z0, z1) = (j as f64 / n as f64, (j + 1) as f64 / n as f64);
+            let cell = [
+                DVec3::new(0.0, y0, z0),
+                DVec3::new(0.0, y1, z0),
+                DVec3::new(0.0, y1, z1),
+                DVec3::new(0.0, y0, z1),
+            ];
+            let f = point_to_polygon(x, DVec3::Z, &cell, DVec3::X, false);
+            from_wall += f * wall_radiance(DVec3::new(0.0, 0.5 * (y0 + y1), 0.5 * (z0 + z1)));
+        }
+    }
+    let d = lamp - x;
+    let direct = intensity * (d.z / d.length()) / d.length_squared() / PI;
+    let exact = rho_p * (direct + from_wall);
+    let at = |leaf_shapes: bool| {
+        let settings = Settings {
+            threshold: 1e-3,
+            min_area_fraction: 1.0,
+            final_gather: true,
+            leaf_shapes,
+            ..Settings::default()
+        };
+        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+        sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")[0]
+    };
+    let (shaped, mean) = (at(true), at(false));
+    let err = |v: f64| (v - exact).abs() / exact;
+    eprintln!(
+        "exact {exact:.6e}: shaped {shaped:.6e} ({:.4}), mean {mean:.6e} ({:.4})",
+        err(shaped),
+        err(mean)
+    );
+    assert!(err(mean) > 0.05, "the wall's mean should err here");
+    assert!(err(shaped) < 0.25 * err(mean), "shape: {}", err(shaped));
+}

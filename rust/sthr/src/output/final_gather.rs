@@ -3,8 +3,12 @@
 //! sampling built on it.
 
 use super::{Part, Solution, Source};
+use crate::geometry::Region;
 use crate::hierarchy::{ElemId, Rgb};
 use rayon::prelude::*;
+
+/// Entries of [`Part::leaf_shapes`] kept at most (≈ 150 bytes each).
+const SHAPE_CACHE: usize = 200_000;
 
 /// A link kept for the final gather: its receiver, its source and the value it gathered over
 /// the receiver (time coefficients per channel, I_kl·B_l or a light's vector).
@@ -49,8 +53,55 @@ fn gathered_on(
     uv: [f64; 2],
     times: &[f64],
     values: Option<&[&[[f64; 3]]]>,
+    shaped: bool,
 ) -> Vec<[f64; 3]> {
     let (h, tr) = (&part.hierarchy, &part.transport);
+    // A leaf emitter's shape over a region of it: its own gather, without shapes, averaged
+    // over each quarter of the region. Cached (bounded: cleared past SHAPE_CACHE entries,
+    // which changes no value).
+    let shape_of = |leaf: ElemId, region: &Region, t: f64| -> Option<[[f64; 3]; 4]> {
+        let (corners, _) = region.corner_array();
+        let key = (
+            leaf,
+            t.to_bits(),
+            std::array::from_fn(|i| corners[i / 2][i % 2].to_bits()),
+        );
+        if let Some(v) = part.leaf_shapes.lock().ok()?.get(&key) {
+            return Some(*v);
+        }
+        let el = h.get(leaf);
+        let mut out = [[0.0; 3]; 4];
+        // Each quarter's mean radiance by a rule exact for quadratics over it (2 × 2 Gauss
+        // points on a quad, the three edge-midpoint-like points (1/6, 1/6), (2/3, 1/6),
+        // (1/6, 2/3) on a triangle).
+        const G: f64 = 0.211_324_865_405_187_1; // (1 − 1/√3) / 2
+        let quad = [(G, G), (1.0 - G, G), (G, 1.0 - G), (1.0 - G, 1.0 - G)];
+        let tri = [
+            (1.0 / 6.0, 1.0 / 6.0),
+            (2.0 / 3.0, 1.0 / 6.0),
+            (1.0 / 6.0, 2.0 / 3.0),
+        ];
+        for (o, q) in out.iter_mut().zip(region.split4()) {
+            let pts: &[(f64, f64)] = if q.is_tri() { &tri } else { &quad };
+            for &(a, b) in pts {
+                let g = gathered_on(part, el.patch, q.to_face(a, b), &[t], None, false)[0];
+                for ch in 0..3 {
+                    o[ch] += g[ch] / pts.len() as f64;
+                }
+            }
+        }
+        let mut cache = part.leaf_shapes.lock().ok()?;
+        if cache.len() >= SHAPE_CACHE {
+            cache.clear();
+        }
+        cache.insert(key, out);
+        Some(out)
+    };
+    let shape: Option<&crate::transport::LeafShape<'_>> = if shaped && part.shapes {
+        Some(&shape_of)
+    } else {
+        None
+    };
     let rho = tr.patches[patch as usize].rho;
     let tol = part.gather_eps;
     let rho_max = rho.iter().copied().fold(0.0, f64::max);
@@ -72,7 +123,7 @@ fn gathered_on(
         }
         Source::Element(e) => {
             if inside(h.get(e).interval, t) && inside(g.interval, t) {
-                tr.point_from_subtree(h, patch, x, n, e, t, vis, tol, rho_max)
+                tr.point_from_subtree(h, patch, x, n, e, t, vis, tol, rho_max, shape)
             } else {
                 [0.0; 3]
             }
@@ -310,7 +361,7 @@ impl Solution {
             let vals: Option<Vec<&[[f64; 3]]>> =
                 values.map(|v| group.iter().map(|&j| v[frames[j]].as_slice()).collect());
             let vals = vals.as_deref();
-            let b = gathered_on(part, patch, uv, &times, vals);
+            let b = gathered_on(part, patch, uv, &times, vals, true);
             for (&j, v) in group.iter().zip(b) {
                 out[j] = v;
             }

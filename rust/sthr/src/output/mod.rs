@@ -10,7 +10,7 @@
 //! Negative values that a higher-order time basis can produce are clamped to 0 and counted.
 
 use crate::error::{Error, Result};
-use crate::hierarchy::{Hierarchy, Rgb};
+use crate::hierarchy::{ElemId, Hierarchy, Rgb};
 use crate::scene::{FrameRange, Scene};
 use crate::stats::Stats;
 use crate::transport::Transport;
@@ -43,7 +43,16 @@ pub struct Part {
     /// The elements' radiance over time as the solve last read it for time detail
     /// ([`crate::time_detail::Profiles`]).
     pub profiles: crate::time_detail::Profiles,
+    /// `Settings::leaf_shapes`.
+    pub shapes: bool,
+    /// The final gather's leaf shapes, by leaf and time (bits of t), each computed once
+    /// ([`Transport::point_from_subtree`]): a pure function of its key, so the output does not
+    /// depend on which thread filled it.
+    pub leaf_shapes: std::sync::Mutex<std::collections::HashMap<ShapeKey, [[f64; 3]; 4]>>,
 }
+
+/// A leaf shape's key: the leaf, the bits of t, and those of the region's first three corners.
+pub type ShapeKey = (ElemId, u64, [u64; 6]);
 
 /// Where a link's light comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

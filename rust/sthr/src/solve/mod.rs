@@ -394,6 +394,8 @@ fn solve_clock(
             final_gather: settings.final_gather,
             gather_eps: settings.gather_tolerance * s.eps,
             profiles: s.profiles,
+            shapes: settings.leaf_shapes,
+            leaf_shapes: std::sync::Mutex::default(),
         },
         stats,
     ))

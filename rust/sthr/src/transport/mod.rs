@@ -29,6 +29,7 @@ pub use kernel::ElementTransfer;
 pub(crate) use lights::splitmix64;
 pub use lights::{LightTrack, LightTransfer, ENV_DIRECTIONS, ENV_RINGS, ENV_WEDGES, SPHERE_RAYS};
 pub(crate) use occluders::{LinkRays, Occluders};
+pub use point_query::LeafShape;
 
 /// Swept world boxes of one object: per dyadic level, per interval index.
 type SweptLevels = Vec<Vec<(DVec3, DVec3)>>;

@@ -3,6 +3,29 @@
 
 use super::*;
 
+/// The mean radiance over each of the four quarters (`Region::split4`) of a region of a leaf
+/// emitter at time t, as the leaf's own links deliver it there (the final gather's, by a rule
+/// exact for quadratics; [`Transport::point_from_subtree`]); None where it is not known.
+pub type LeafShape<'a> = dyn Fn(ElemId, &Region, f64) -> Option<[[f64; 3]; 4]> + Sync + 'a;
+
+/// How many times a leaf is quartered for [`Transport::point_from_subtree`]'s shape reading
+/// (down to 1/4^3 of the leaf next to the point).
+const SHAPE_LEVELS: u8 = 3;
+
+/// What `Transport::shaped_region` reads a leaf for.
+struct ShapeCtx<'a> {
+    recv_patch: u32,
+    x: DVec3,
+    n: DVec3,
+    l: ElemId,
+    t: f64,
+    vis: &'a dyn VisibilityAt,
+    tol: f64,
+    rho_max: f64,
+    shape: &'a LeafShape<'a>,
+    fl: &'a PlacedFace,
+}
+
 impl Transport {
     /// Final gather (seed §4: output at points): the form factor from point x (normal n) of
     /// receiving patch `recv_patch` to element `l` at time t, F(x → P_l) · V(x), with every
@@ -48,12 +71,14 @@ impl Transport {
         vis: &dyn VisibilityAt,
         tol: f64,
         rho_max: f64,
+        shape: Option<&LeafShape<'_>>,
     ) -> [f64; 3] {
         let el = h.get(l);
         match el.children {
             Children::Time(ids) => {
                 let c = ids[el.interval.child_of(t, self.clock.duration)];
-                return self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+                return self
+                    .point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max, shape);
             }
             Children::Space(ids) if tol.is_finite() => {
                 let fl = self.place(el.patch, t);
@@ -72,8 +97,9 @@ impl Transport {
                 if rho_max * f0 * spread > tol {
                     let mut out = [0.0; 3];
                     for c in ids {
-                        let g =
-                            self.point_from_subtree(h, recv_patch, x, n, c, t, vis, tol, rho_max);
+                        let g = self.point_from_subtree(
+                            h, recv_patch, x, n, c, t, vis, tol, rho_max, shape,
+                        );
                         for ch in 0..3 {
                             out[ch] += g[ch];
                         }
@@ -98,10 +124,112 @@ impl Transport {
                 let f = f0 * v;
                 return b.map(|c| c * f);
             }
-            _ => {}
+            Children::None => {
+                if let Some(shape) = shape {
+                    let fl = self.place(el.patch, t);
+                    let ctx = ShapeCtx {
+                        recv_patch,
+                        x,
+                        n,
+                        l,
+                        t,
+                        vis,
+                        tol,
+                        rho_max,
+                        shape,
+                        fl: &fl,
+                    };
+                    let b = self.eval(h, l, t);
+                    if let Some(v) = self.shaped_region(&ctx, el.patch, &el.region, b, SHAPE_LEVELS)
+                    {
+                        return v;
+                    }
+                }
+            }
+            Children::Space(_) => {}
         }
         let f = self.point_from_element(h, recv_patch, x, n, l, t, vis);
         self.eval(h, l, t).map(|v| v * f)
+    }
+
+    /// A leaf emitter read with its shape where x sees it under an uneven kernel: the leaf's
+    /// radiance is one mean B̄_l, but what x receives from it is Σ_j F(x → P_j) V_j B_j over
+    /// its quarters P_j, and B̄_l F V errs by Σ_j (w_j − a_j)(B_j − B̄_l) F (w_j the share of
+    /// F that P_j carries, a_j its share of the area). Where ρ_max · F · ½Σ_j |w_j − a_j| · B̄_l
+    /// exceeds `tol` (the point is close to the leaf: a corner of a room, where the walls'
+    /// nearest parts carry most of what the floor's corner sees), the quarters' radiances are
+    /// B_j = B̄_l + G_j − Σ_i a_i G_i, with G_j the leaf's own radiance gathered over the
+    /// quarter (`shape`: the same links evaluated there; the mean stays the solve's), and a
+    /// quarter x still sees unevenly is quartered again, [`SHAPE_LEVELS`] times at most. None
+    /// where the mean is read.
+    ///
+    /// Over `region` of the leaf, whose radiance there is `b`: its quarters read as B_q F_q V_q,
+    /// or quartered again where x still sees them unevenly (`levels` more times at most).
+    fn shaped_region(
+        &self,
+        c: &ShapeCtx<'_>,
+        patch: u32,
+        region: &Region,
+        b: [f64; 3],
+        levels: u8,
+    ) -> Option<[f64; 3]> {
+        if levels == 0 {
+            return None;
+        }
+        let (recv_patch, x, n, fl) = (c.recv_patch, c.x, c.n, c.fl);
+        let quarters = region.split4();
+        let f0: Vec<f64> = quarters
+            .iter()
+            .map(|q| self.unoccluded_factor(x, n, recv_patch, fl, q, patch))
+            .collect();
+        let total: f64 = f0.iter().sum();
+        if total <= 0.0 {
+            return None;
+        }
+        let areas: Vec<f64> = quarters.iter().map(|q| fl.region_area(q)).collect();
+        let area: f64 = areas.iter().sum();
+        if area <= 0.0 {
+            return None;
+        }
+        let uneven = 0.5
+            * f0.iter()
+                .zip(&areas)
+                .map(|(f, a)| (f / total - a / area).abs())
+                .sum::<f64>();
+        let b_max = b.iter().copied().fold(0.0, f64::max);
+        if c.rho_max * total * uneven * b_max <= c.tol {
+            return None;
+        }
+        let g = (c.shape)(c.l, region, c.t)?;
+        let mut g_mean = [0.0; 3];
+        for (gj, a) in g.iter().zip(&areas) {
+            for ch in 0..3 {
+                g_mean[ch] += gj[ch] * a / area;
+            }
+        }
+        let mut out = [0.0; 3];
+        let mut cast = 0u64;
+        for ((q, f), gj) in quarters.iter().zip(&f0).zip(&g) {
+            if *f <= 0.0 {
+                continue;
+            }
+            let bq: [f64; 3] = std::array::from_fn(|ch| (b[ch] + gj[ch] - g_mean[ch]).max(0.0));
+            if let Some(v) = self.shaped_region(c, patch, q, bq, levels - 1) {
+                for ch in 0..3 {
+                    out[ch] += v[ch];
+                }
+                continue;
+            }
+            let v = self.visible_fraction(x, n, recv_patch, fl, q, patch, &mut |a, y, e| {
+                cast += 1;
+                c.vis.visible(a, y, e)
+            });
+            for ch in 0..3 {
+                out[ch] += f * v * bq[ch];
+            }
+        }
+        self.rays.fetch_add(cast, Ordering::Relaxed);
+        Some(out)
     }
 
     /// For an end `e` on an object that only translates during the span (its swept box makes it
