@@ -71,22 +71,17 @@ fn gathered_on(
         }
         let el = h.get(leaf);
         let mut out = [[0.0; 3]; 4];
-        // Each quarter's mean radiance by a rule exact for quadratics over it (2 × 2 Gauss
-        // points on a quad, the three edge-midpoint-like points (1/6, 1/6), (2/3, 1/6),
-        // (1/6, 2/3) on a triangle).
-        const G: f64 = 0.211_324_865_405_187_1; // (1 − 1/√3) / 2
-        let quad = [(G, G), (1.0 - G, G), (G, 1.0 - G), (1.0 - G, 1.0 - G)];
-        let tri = [
-            (1.0 / 6.0, 1.0 / 6.0),
-            (2.0 / 3.0, 1.0 / 6.0),
-            (1.0 / 6.0, 2.0 / 3.0),
-        ];
+        // Each quarter's mean radiance by a rule exact for quadratics over it (2 × 2 Gauss).
+        let rule = if region.is_tri() {
+            crate::quadrature::triangle_rule(2)
+        } else {
+            crate::quadrature::square_rule(2)
+        };
         for (o, q) in out.iter_mut().zip(region.split4()) {
-            let pts: &[(f64, f64)] = if q.is_tri() { &tri } else { &quad };
-            for &(a, b) in pts {
-                let g = gathered_on(part, el.patch, q.to_face(a, b), &[t], None, false)[0];
+            for (p, w) in rule.points.iter().zip(&rule.weights) {
+                let g = gathered_on(part, el.patch, q.to_face(p[0], p[1]), &[t], None, false)[0];
                 for ch in 0..3 {
-                    o[ch] += g[ch] / pts.len() as f64;
+                    o[ch] += w * g[ch];
                 }
             }
         }

@@ -45,7 +45,7 @@ pub struct Part {
     pub profiles: crate::time_detail::Profiles,
     /// `Settings::leaf_shapes`.
     pub shapes: bool,
-    /// The final gather's leaf shapes, by leaf and time (bits of t), each computed once
+    /// The final gather's leaf shapes, by leaf, region and time ([`ShapeKey`]), each computed once
     /// ([`Transport::point_from_subtree`]): a pure function of its key, so the output does not
     /// depend on which thread filled it.
     pub leaf_shapes: std::sync::Mutex<std::collections::HashMap<ShapeKey, [[f64; 3]; 4]>>,

@@ -66,14 +66,14 @@ impl Solver<'_> {
                         // in time while time detail is on, what the receiving faces gather in
                         // all (pushed from their ancestors' links and pulled from their
                         // descendants' since the last push-pull: their reflected radiance over
-                        // ρ) when that is more than the links landing on them carry. A receiver split in time keeps its
-                        // links over its whole interval while its time children gather over
-                        // theirs (links move down only at space splits), so the links landing
-                        // on one element are a part of its light: charged against that part
-                        // alone, the emitter-spread biases of the two levels added up to twice
-                        // ε, and the bright frames of a face switched off at mid-clip came out
-                        // 4.4 % dark in Cornell (1.0 % with this, frame by frame 1.1 %:
-                        // `examples/time_ramps.rs off 2 0.05 emitter`).
+                        // ρ) when that is more than the links landing on them carry. A receiver
+                        // split in time keeps its links over its whole interval while its time
+                        // children gather over theirs (links move down only at space splits),
+                        // so the links landing on one element are a part of its light: charged
+                        // against that part alone, the emitter-spread biases of the two levels
+                        // added up to twice ε, and the bright frames of a face switched off at
+                        // mid-clip came out 4.4 % dark in Cornell (1.0 % with this, frame by
+                        // frame 1.1 %: `examples/time_ramps.rs off 2 0.05 emitter`).
                         let cluster_link = is_cluster(l.receiver)
                             || matches!(l.source, Source::Element(e) if is_cluster(e));
                         let (deposit, total) =

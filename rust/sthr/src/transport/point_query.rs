@@ -160,11 +160,9 @@ impl Transport {
     /// nearest parts carry most of what the floor's corner sees), the quarters' radiances are
     /// B_j = B̄_l + G_j − Σ_i a_i G_i, with G_j the leaf's own radiance gathered over the
     /// quarter (`shape`: the same links evaluated there; the mean stays the solve's), and a
-    /// quarter x still sees unevenly is quartered again, [`SHAPE_LEVELS`] times at most. None
-    /// where the mean is read.
-    ///
-    /// Over `region` of the leaf, whose radiance there is `b`: its quarters read as B_q F_q V_q,
-    /// or quartered again where x still sees them unevenly (`levels` more times at most).
+    /// quarter x still sees unevenly is quartered again, `levels` more times at most (from
+    /// [`SHAPE_LEVELS`]). Here over `region` of the leaf, whose radiance there is `b`; None
+    /// where the region is read as its mean.
     fn shaped_region(
         &self,
         c: &ShapeCtx<'_>,
@@ -178,15 +176,14 @@ impl Transport {
         }
         let (recv_patch, x, n, fl) = (c.recv_patch, c.x, c.n, c.fl);
         let quarters = region.split4();
-        let f0: Vec<f64> = quarters
-            .iter()
-            .map(|q| self.unoccluded_factor(x, n, recv_patch, fl, q, patch))
-            .collect();
+        let f0 = quarters
+            .each_ref()
+            .map(|q| self.unoccluded_factor(x, n, recv_patch, fl, q, patch));
         let total: f64 = f0.iter().sum();
         if total <= 0.0 {
             return None;
         }
-        let areas: Vec<f64> = quarters.iter().map(|q| fl.region_area(q)).collect();
+        let areas = quarters.each_ref().map(|q| fl.region_area(q));
         let area: f64 = areas.iter().sum();
         if area <= 0.0 {
             return None;
