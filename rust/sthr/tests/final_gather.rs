@@ -456,3 +456,50 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
     assert!(err(mean) > 0.05, "the wall's mean should err here");
     assert!(err(shaped) < 0.25 * err(mean), "shape: {}", err(shaped));
 }
+
+/// Only a leaf's reflected part has a shape: a black emissive wall (ρ = 0, uniform emission)
+/// next to the gathered point is read as its mean with leaf shapes on, exactly as with them
+/// off, however uneven the point's kernel over it (the probe sits at the wall's foot).
+#[test]
+fn an_emitters_uniform_emission_has_no_shape() {
+    use sthr::scenes::quad_mesh;
+    let mut scene = Scene::new(1, 1, 24.0);
+    scene.add_object(
+        "wall",
+        quad_mesh([
+            [0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 1.0, 1.0],
+            [0.0, 0.0, 1.0],
+        ]),
+        [0.0; 3],
+        [2.0, 1.0, 0.5],
+        vec![IDENTITY],
+    );
+    scene.add_object(
+        "probe",
+        quad_mesh([
+            [0.0, 0.475, 0.0],
+            [0.05, 0.475, 0.0],
+            [0.05, 0.525, 0.0],
+            [0.0, 0.525, 0.0],
+        ]),
+        [0.5; 3],
+        [0.0; 3],
+        vec![IDENTITY],
+    );
+    let at = |leaf_shapes: bool| {
+        let settings = Settings {
+            threshold: 1e-3,
+            min_area_fraction: 1.0,
+            final_gather: true,
+            leaf_shapes,
+            ..Settings::default()
+        };
+        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
+        sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")
+    };
+    let (shaped, mean) = (at(true), at(false));
+    assert!(mean[0] > 0.0, "the probe sees the wall: {mean:?}");
+    assert_eq!(shaped, mean);
+}

@@ -43,6 +43,17 @@ pub struct MemberLink {
     pub share: f32,
 }
 
+/// What [`gathered_on`] gathers for.
+#[derive(Clone, Copy)]
+enum Mode<'a> {
+    /// A point of the output: leaf emitters are read with their shapes where [`Part::shapes`].
+    Output,
+    /// A point inside a leaf emitter, for its shape ([`crate::transport::LeafShape`]): one
+    /// time, read with the caller's snapshot of the scene at that time (the one its own point
+    /// is gathered with), every emitter as its mean.
+    Shape(&'a dyn crate::visibility::VisibilityAt),
+}
+
 /// Final gather on one patch at face parameters `uv` and times `times` (see
 /// [`Solution::gathered_at`]). Each value is the same whatever the other times are: a link
 /// whose kernel is constant is read with one set of member weights, taken at the middle of its
@@ -53,13 +64,17 @@ fn gathered_on(
     uv: [f64; 2],
     times: &[f64],
     values: Option<&[&[[f64; 3]]]>,
-    shaped: bool,
+    mode: Mode<'_>,
 ) -> Vec<[f64; 3]> {
     let (h, tr) = (&part.hierarchy, &part.transport);
     // A leaf emitter's shape over a region of it: its own gather, without shapes, averaged
     // over each quarter of the region. Cached (bounded: cleared past SHAPE_CACHE entries,
     // which changes no value).
-    let shape_of = |leaf: ElemId, region: &Region, t: f64| -> Option<[[f64; 3]; 4]> {
+    let shape_of = |leaf: ElemId,
+                    region: &Region,
+                    t: f64,
+                    vis: &dyn crate::visibility::VisibilityAt|
+     -> Option<[[f64; 3]; 4]> {
         let (corners, _) = region.corner_array();
         let key = (
             leaf,
@@ -79,7 +94,8 @@ fn gathered_on(
         };
         for (o, q) in out.iter_mut().zip(region.split4()) {
             for (p, w) in rule.points.iter().zip(&rule.weights) {
-                let g = gathered_on(part, el.patch, q.to_face(p[0], p[1]), &[t], None, false)[0];
+                let uv = q.to_face(p[0], p[1]);
+                let g = gathered_on(part, el.patch, uv, &[t], None, Mode::Shape(vis))[0];
                 for ch in 0..3 {
                     o[ch] += w * g[ch];
                 }
@@ -92,10 +108,9 @@ fn gathered_on(
         cache.insert(key, out);
         Some(out)
     };
-    let shape: Option<&crate::transport::LeafShape<'_>> = if shaped && part.shapes {
-        Some(&shape_of)
-    } else {
-        None
+    let shape: Option<&crate::transport::LeafShape<'_>> = match mode {
+        Mode::Output if part.shapes => Some(&shape_of),
+        _ => None,
     };
     let rho = tr.patches[patch as usize].rho;
     let tol = part.gather_eps;
@@ -130,12 +145,25 @@ fn gathered_on(
         (placed.point(uv), placed.normal)
     };
     let mut out = Vec::with_capacity(times.len());
-    let mut snapshots = Vec::with_capacity(times.len());
+    // The scene at each time: an output gather's own snapshots, a shape's its caller's.
+    let snapshots: Vec<_> = match mode {
+        Mode::Output => times
+            .iter()
+            .map(|&t| crate::visibility::Visibility::at(&tr.visibility, t))
+            .collect(),
+        Mode::Shape(_) => Vec::new(),
+    };
+    let vis_of = |i: usize| -> &dyn crate::visibility::VisibilityAt {
+        match mode {
+            Mode::Shape(v) => v,
+            Mode::Output => &*snapshots[i],
+        }
+    };
     let places: Vec<(glam::DVec3, glam::DVec3)> = times.iter().map(|&t| at(t)).collect();
-    for (&t, &(x, n)) in times.iter().zip(&places) {
+    for (i, (&t, &(x, n))) in times.iter().zip(&places).enumerate() {
         let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
         let mut b = tr.eval(h, leaf, t);
-        let vis = crate::visibility::Visibility::at(&tr.visibility, t);
+        let vis = vis_of(i);
         let mut id = leaf;
         loop {
             let s = tr.clock.s(h.get(id).interval, t);
@@ -158,7 +186,7 @@ fn gathered_on(
                     ),
                     _ => [0.0; 3],
                 };
-                let point = point_of(g, x, n, t, &*vis);
+                let point = point_of(g, x, n, t, vis);
                 for ch in 0..3 {
                     let mean = crate::basis::eval(&g.value[ch], tr.order, s);
                     b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
@@ -171,7 +199,6 @@ fn gathered_on(
             id = parent;
         }
         out.push(b);
-        snapshots.push(vis);
     }
     // The face's shares of links to the clusters holding it (on its root, over the whole
     // animation): u_i × the link's value replaced by what the emitter sends to x. The shares'
@@ -201,11 +228,20 @@ fn gathered_on(
                 if g.constant && crate::cluster::is_cluster(e) && g.interval == root_iv =>
             {
                 let members = &part.clusters.get(e).members;
-                let tm = tr.clock.mid(g.interval);
+                // Read at the middle of the interval, or, for a shape (one time, its caller's
+                // snapshot), at that time: the kernel is the same.
+                let owned;
+                let (tm, vis) = match mode {
+                    Mode::Shape(v) => (times[0], v),
+                    Mode::Output => {
+                        let tm = tr.clock.mid(g.interval);
+                        owned = crate::visibility::Visibility::at(&tr.visibility, tm);
+                        (tm, &*owned)
+                    }
+                };
                 let (x, n) = at(tm);
-                let vis = crate::visibility::Visibility::at(&tr.visibility, tm);
                 let w =
-                    crate::cluster::control::member_weights(tr, h, members, x, n, patch, tm, &*vis);
+                    crate::cluster::control::member_weights(tr, h, members, x, n, patch, tm, vis);
                 weights.extend(
                     members
                         .iter()
@@ -215,10 +251,9 @@ fn gathered_on(
                 );
             }
             _ => {
-                for (((p, &t), vis), &(x, n)) in
-                    points.iter_mut().zip(times).zip(&snapshots).zip(&places)
+                for (i, ((p, &t), &(x, n))) in points.iter_mut().zip(times).zip(&places).enumerate()
                 {
-                    let v = point_of(g, x, n, t, &**vis);
+                    let v = point_of(g, x, n, t, vis_of(i));
                     for ch in 0..3 {
                         p[ch] += v[ch];
                     }
@@ -356,7 +391,7 @@ impl Solution {
             let vals: Option<Vec<&[[f64; 3]]>> =
                 values.map(|v| group.iter().map(|&j| v[frames[j]].as_slice()).collect());
             let vals = vals.as_deref();
-            let b = gathered_on(part, patch, uv, &times, vals, true);
+            let b = gathered_on(part, patch, uv, &times, vals, Mode::Output);
             for (&j, v) in group.iter().zip(b) {
                 out[j] = v;
             }

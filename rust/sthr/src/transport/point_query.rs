@@ -5,8 +5,10 @@ use super::*;
 
 /// The mean radiance over each of the four quarters (`Region::split4`) of a region of a leaf
 /// emitter at time t, as the leaf's own links deliver it there (the final gather's, by a rule
-/// exact for quadratics; [`Transport::point_from_subtree`]); None where it is not known.
-pub type LeafShape<'a> = dyn Fn(ElemId, &Region, f64) -> Option<[[f64; 3]; 4]> + Sync + 'a;
+/// exact for quadratics; [`Transport::point_from_subtree`]), given a snapshot of the scene at
+/// t; None where it is not known.
+pub type LeafShape<'a> =
+    dyn Fn(ElemId, &Region, f64, &dyn VisibilityAt) -> Option<[[f64; 3]; 4]> + Sync + 'a;
 
 /// How many times a leaf is quartered for [`Transport::point_from_subtree`]'s shape reading
 /// (down to 1/4^3 of the leaf next to the point).
@@ -155,8 +157,9 @@ impl Transport {
     /// A leaf emitter read with its shape where x sees it under an uneven kernel: the leaf's
     /// radiance is one mean B̄_l, but what x receives from it is Σ_j F(x → P_j) V_j B_j over
     /// its quarters P_j, and B̄_l F V errs by Σ_j (w_j − a_j)(B_j − B̄_l) F (w_j the share of
-    /// F that P_j carries, a_j its share of the area). Where ρ_max · F · ½Σ_j |w_j − a_j| · B̄_l
-    /// exceeds `tol` (the point is close to the leaf: a corner of a room, where the walls'
+    /// F that P_j carries, a_j its share of the area). Where ρ_max · F · ½Σ_j |w_j − a_j| ·
+    /// (B̄_l − Lₑ) exceeds `tol` (only the reflected part varies over a face: its emission Lₑ
+    /// is uniform; the point is close to the leaf: a corner of a room, where the walls'
     /// nearest parts carry most of what the floor's corner sees), the quarters' radiances are
     /// B_j = B̄_l + G_j − Σ_i a_i G_i, with G_j the leaf's own radiance gathered over the
     /// quarter (`shape`: the same links evaluated there; the mean stays the solve's), and a
@@ -193,11 +196,13 @@ impl Transport {
                 .zip(&areas)
                 .map(|(f, a)| (f / total - a / area).abs())
                 .sum::<f64>();
-        let b_max = b.iter().copied().fold(0.0, f64::max);
+        // Only the reflected part B − Lₑ varies over a leaf (a face's emission is uniform).
+        let e = self.emission_at(patch, c.t);
+        let b_max = (0..3).map(|ch| b[ch] - e[ch]).fold(0.0, f64::max);
         if c.rho_max * total * uneven * b_max <= c.tol {
             return None;
         }
-        let g = (c.shape)(c.l, region, c.t)?;
+        let g = (c.shape)(c.l, region, c.t, c.vis)?;
         let mut g_mean = [0.0; 3];
         for (gj, a) in g.iter().zip(&areas) {
             for ch in 0..3 {
