@@ -360,23 +360,11 @@ fn a_vertex_inside_a_flat_surface_is_gathered_at_the_vertex() {
     }
 }
 
-/// A point 1 cm from a wall that a lamp lights unevenly, the wall one leaf: the final gather
-/// reads the wall with its shape (`Settings::leaf_shapes`), the radiance its light link
-/// delivers at its quarters, quartered again where the point still sees them unevenly
-/// (`Transport::point_from_subtree`), instead of its mean. Closed form: the probe's radiance
-/// ρ_p (E(x)/π + Σ_cells F(x → cell) B_W(cell)), B_W(y) = ρ_W I cosθ_y / (π r²), over
-/// 256 × 256 cells of the wall with Lambert's exact point-to-polygon factors. The probe's
-/// ρ_p = 10⁻³ keeps what it reflects onto the wall (≤ 10⁻³ of B_W) out of the balance, and
-/// `min_area_fraction = 1` keeps both faces one element each.
-#[test]
-fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
-    use glam::DVec3;
-    use sthr::geometry::point_to_polygon;
+/// The wall x = 0, y, z ∈ [0, 1] facing +x (reflectance `rho_w`, emission `emit_w`), and a
+/// 5 cm probe of reflectance `rho_p` on the floor at its foot, facing up.
+fn wall_and_probe(rho_w: [f64; 3], emit_w: [f64; 3], rho_p: f64) -> Scene {
     use sthr::scenes::quad_mesh;
-    let (rho_w, rho_p, intensity) = (0.5, 1e-3, 1.0);
-    let lamp = DVec3::new(0.3, 0.5, 0.15);
     let mut scene = Scene::new(1, 1, 24.0);
-    // The wall x = 0, y, z ∈ [0, 1], facing +x.
     scene.add_object(
         "wall",
         quad_mesh([
@@ -385,11 +373,10 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
             [0.0, 1.0, 1.0],
             [0.0, 0.0, 1.0],
         ]),
-        [rho_w; 3],
-        [0.0; 3],
+        rho_w,
+        emit_w,
         vec![IDENTITY],
     );
-    // A 5 cm probe on the floor at the wall's foot, facing up.
     scene.add_object(
         "probe",
         quad_mesh([
@@ -402,6 +389,38 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
         [0.0; 3],
         vec![IDENTITY],
     );
+    scene
+}
+
+/// What the final gather reads at the probe of [`wall_and_probe`], 1 cm from the wall, with
+/// or without leaf shapes (both faces kept one element each: `min_area_fraction = 1`).
+fn probe_reading(scene: &Scene, leaf_shapes: bool) -> [f64; 3] {
+    let settings = Settings {
+        threshold: 1e-3,
+        min_area_fraction: 1.0,
+        final_gather: true,
+        leaf_shapes,
+        ..Settings::default()
+    };
+    let sol = solve(scene, &settings, &Progress::new()).expect("solve");
+    sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")
+}
+
+/// A point 1 cm from a wall that a lamp lights unevenly, the wall one leaf: the final gather
+/// reads the wall with its shape (`Settings::leaf_shapes`), the radiance its light link
+/// delivers at its quarters, quartered again where the point still sees them unevenly
+/// (`Transport::point_from_subtree`), instead of its mean. Closed form: the probe's radiance
+/// ρ_p (E(x)/π + Σ_cells F(x → cell) B_W(cell)), B_W(y) = ρ_W I cosθ_y / (π r²), over
+/// 256 × 256 cells of the wall with Lambert's exact point-to-polygon factors. The probe's
+/// ρ_p = 10⁻³ keeps what it reflects onto the wall (≤ 10⁻³ of B_W) out of the balance, and
+/// `min_area_fraction = 1` keeps both faces one element each.
+#[test]
+fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
+    use glam::DVec3;
+    use sthr::geometry::point_to_polygon;
+    let (rho_w, rho_p, intensity) = (0.5, 1e-3, 1.0);
+    let lamp = DVec3::new(0.3, 0.5, 0.15);
+    let mut scene = wall_and_probe([rho_w; 3], [0.0; 3], rho_p);
     scene.lights.push(Light {
         name: "lamp".into(),
         kind: LightKind::Point,
@@ -435,18 +454,10 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
     let d = lamp - x;
     let direct = intensity * (d.z / d.length()) / d.length_squared() / PI;
     let exact = rho_p * (direct + from_wall);
-    let at = |leaf_shapes: bool| {
-        let settings = Settings {
-            threshold: 1e-3,
-            min_area_fraction: 1.0,
-            final_gather: true,
-            leaf_shapes,
-            ..Settings::default()
-        };
-        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
-        sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")[0]
-    };
-    let (shaped, mean) = (at(true), at(false));
+    let (shaped, mean) = (
+        probe_reading(&scene, true)[0],
+        probe_reading(&scene, false)[0],
+    );
     let err = |v: f64| (v - exact).abs() / exact;
     eprintln!(
         "exact {exact:.6e}: shaped {shaped:.6e} ({:.4}), mean {mean:.6e} ({:.4})",
@@ -462,44 +473,8 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
 /// off, however uneven the point's kernel over it (the probe sits at the wall's foot).
 #[test]
 fn an_emitters_uniform_emission_has_no_shape() {
-    use sthr::scenes::quad_mesh;
-    let mut scene = Scene::new(1, 1, 24.0);
-    scene.add_object(
-        "wall",
-        quad_mesh([
-            [0.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [0.0, 1.0, 1.0],
-            [0.0, 0.0, 1.0],
-        ]),
-        [0.0; 3],
-        [2.0, 1.0, 0.5],
-        vec![IDENTITY],
-    );
-    scene.add_object(
-        "probe",
-        quad_mesh([
-            [0.0, 0.475, 0.0],
-            [0.05, 0.475, 0.0],
-            [0.05, 0.525, 0.0],
-            [0.0, 0.525, 0.0],
-        ]),
-        [0.5; 3],
-        [0.0; 3],
-        vec![IDENTITY],
-    );
-    let at = |leaf_shapes: bool| {
-        let settings = Settings {
-            threshold: 1e-3,
-            min_area_fraction: 1.0,
-            final_gather: true,
-            leaf_shapes,
-            ..Settings::default()
-        };
-        let sol = solve(&scene, &settings, &Progress::new()).expect("solve");
-        sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")
-    };
-    let (shaped, mean) = (at(true), at(false));
+    let scene = wall_and_probe([0.0; 3], [2.0, 1.0, 0.5], 0.5);
+    let (shaped, mean) = (probe_reading(&scene, true), probe_reading(&scene, false));
     assert!(mean[0] > 0.0, "the probe sees the wall: {mean:?}");
     assert_eq!(shaped, mean);
 }
