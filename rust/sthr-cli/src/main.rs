@@ -120,9 +120,10 @@ struct SolveArgs {
     /// Turn off shaft culling of shadow rays (to measure what it saves).
     #[arg(long)]
     no_shaft_culling: bool,
-    /// With --final-gather: read a leaf emitter close to the gathered point with its shape (the
-    /// radiance its links deliver over its quarters) rather than its mean: rooms' corners and
-    /// contact edges come out right, at a high cost in output time (see docs/algorithm.md).
+    /// With --final-gather: read a leaf emitter close to the gathered point with its shape
+    /// (bilinear through the radiance its links deliver at its quarters' centres) rather than
+    /// its mean: rooms' corners and contact edges come out closer, at 2–5× the output time (see
+    /// docs/algorithm.md).
     #[arg(long)]
     leaf_shapes: bool,
     /// Keep links whose reflected radiance stays below this fraction of ε unrefined (default 0:

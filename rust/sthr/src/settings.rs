@@ -77,12 +77,12 @@ pub struct Settings {
     /// 0 reads every emitter down to its leaves; a huge value reads each link's emitter as its
     /// mean.
     pub gather_tolerance: f64,
-    /// The final gather reads a leaf emitter close to the gathered point with its shape: the
-    /// radiance its own links deliver at its four quarters, about its mean
-    /// ([`crate::transport::Transport::point_from_subtree`]), where the kernel from the point
-    /// is uneven over it (a room's corners and contact edges). Off by default: on the
-    /// Blender parity rows it brings every room within 1.1 % of Cycles (the Add Shader room
-    /// from 2.2 %), but it made the lit room's 24-frame bake 23× slower (docs/algorithm.md).
+    /// The final gather reads a leaf emitter close to the gathered point with its shape:
+    /// bilinear through the radiance its own links deliver at its quarters' centres, about its
+    /// mean ([`crate::transport::Transport::point_from_subtree`]), where the kernel from the
+    /// point is uneven over it (a room's corners and contact edges). Off by default: it brings
+    /// the Add Shader parity room from 1.022 to 1.008 of Cycles at 2–5× the output time
+    /// (docs/algorithm.md), and is not yet measured on every parity row.
     pub leaf_shapes: bool,
 }
 

@@ -407,9 +407,12 @@ fn probe_reading(scene: &Scene, leaf_shapes: bool) -> [f64; 3] {
 }
 
 /// A point 1 cm from a wall that a lamp lights unevenly, the wall one leaf: the final gather
-/// reads the wall with its shape (`Settings::leaf_shapes`), the radiance its light link
-/// delivers at its quarters, quartered again where the point still sees them unevenly
-/// (`Transport::point_from_subtree`), instead of its mean. Closed form: the probe's radiance
+/// reads the wall with its shape (`Settings::leaf_shapes`), bilinear through the radiance its
+/// light link delivers at its quarters' centres, quarter by quarter where the point sees it
+/// unevenly (`Transport::point_from_subtree`), instead of its mean. The wall's radiance peaks
+/// 15 cm above the point, so the bilinear shape is exact for none of it: the reading moves
+/// from the mean toward the closed form and, a bilinear fit of a peak through points beside
+/// it flattening it, does not pass it. Closed form: the probe's radiance
 /// ρ_p (E(x)/π + Σ_cells F(x → cell) B_W(cell)), B_W(y) = ρ_W I cosθ_y / (π r²), over
 /// 256 × 256 cells of the wall with Lambert's exact point-to-polygon factors. The probe's
 /// ρ_p = 10⁻³ keeps what it reflects onto the wall (≤ 10⁻³ of B_W) out of the balance, and
@@ -464,8 +467,11 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
         err(shaped),
         err(mean)
     );
-    assert!(err(mean) > 0.05, "the wall's mean should err here");
-    assert!(err(shaped) < 0.25 * err(mean), "shape: {}", err(shaped));
+    assert!(
+        mean < exact && err(mean) > 0.05,
+        "the wall's mean should err here"
+    );
+    assert!(mean < shaped && shaped < exact, "shape: {}", err(shaped));
 }
 
 /// Only a leaf's reflected part has a shape: a black emissive wall (ρ = 0, uniform emission)

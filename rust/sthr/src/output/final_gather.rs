@@ -3,11 +3,10 @@
 //! sampling built on it.
 
 use super::{Part, Solution, Source};
-use crate::geometry::Region;
 use crate::hierarchy::{ElemId, Rgb};
 use rayon::prelude::*;
 
-/// Entries of [`Part::leaf_shapes`] kept at most (≈ 150 bytes each).
+/// Entries of [`Part::leaf_shapes`] kept at most (≈ 130 bytes each).
 const SHAPE_CACHE: usize = 200_000;
 
 /// A link kept for the final gather: its receiver, its source and the value it gathered over
@@ -67,40 +66,33 @@ fn gathered_on(
     mode: Mode<'_>,
 ) -> Vec<[f64; 3]> {
     let (h, tr) = (&part.hierarchy, &part.transport);
-    // A leaf emitter's shape over a region of it: its own gather, without shapes, averaged
-    // over each quarter of the region. Cached (bounded: cleared past SHAPE_CACHE entries,
-    // which changes no value).
+    // A leaf emitter's shape at t: its own gather, without shapes, at its quarters' centres.
+    // Cached (bounded: cleared past SHAPE_CACHE entries, which changes no value).
     let shape_of = |leaf: ElemId,
-                    region: &Region,
                     t: f64,
                     vis: &dyn crate::visibility::VisibilityAt|
      -> Option<[[f64; 3]; 4]> {
-        let (corners, _) = region.corner_array();
-        let key = (
-            leaf,
-            t.to_bits(),
-            std::array::from_fn(|i| corners[i / 2][i % 2].to_bits()),
-        );
+        let key = (leaf, t.to_bits());
         if let Some(v) = part.leaf_shapes.lock().ok()?.get(&key) {
             return Some(*v);
         }
         let el = h.get(leaf);
-        let mut out = [[0.0; 3]; 4];
-        // Each quarter's mean radiance by a rule exact for quadratics over it (2 × 2 Gauss).
-        let rule = if region.is_tri() {
-            crate::quadrature::triangle_rule(2)
+        // Each quarter's centre (centroid).
+        let (a, b) = if el.region.is_tri() {
+            (1.0 / 3.0, 1.0 / 3.0)
         } else {
-            crate::quadrature::square_rule(2)
+            (0.5, 0.5)
         };
-        for (o, q) in out.iter_mut().zip(region.split4()) {
-            for (p, w) in rule.points.iter().zip(&rule.weights) {
-                let uv = q.to_face(p[0], p[1]);
-                let g = gathered_on(part, el.patch, uv, &[t], None, Mode::Shape(vis))[0];
-                for ch in 0..3 {
-                    o[ch] += w * g[ch];
-                }
-            }
-        }
+        let out = el.region.split4().map(|q| {
+            gathered_on(
+                part,
+                el.patch,
+                q.to_face(a, b),
+                &[t],
+                None,
+                Mode::Shape(vis),
+            )[0]
+        });
         let mut cache = part.leaf_shapes.lock().ok()?;
         if cache.len() >= SHAPE_CACHE {
             cache.clear();

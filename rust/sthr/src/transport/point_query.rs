@@ -3,16 +3,75 @@
 
 use super::*;
 
-/// The mean radiance over each of the four quarters (`Region::split4`) of a region of a leaf
-/// emitter at time t, as the leaf's own links deliver it there (the final gather's, by a rule
-/// exact for quadratics; [`Transport::point_from_subtree`]), given a snapshot of the scene at
-/// t; None where it is not known.
+/// A leaf emitter's own radiance at time t, as its links deliver it at the centres of its
+/// four quarters (`Region::split4`; the final gather's, without shapes), given a snapshot of
+/// the scene at t; None where it is not known. [`Transport::point_from_subtree`] fits its
+/// shape through them ([`LeafModel`]).
 pub type LeafShape<'a> =
-    dyn Fn(ElemId, &Region, f64, &dyn VisibilityAt) -> Option<[[f64; 3]; 4]> + Sync + 'a;
+    dyn Fn(ElemId, f64, &dyn VisibilityAt) -> Option<[[f64; 3]; 4]> + Sync + 'a;
 
 /// How many times a leaf is quartered for [`Transport::point_from_subtree`]'s shape reading
 /// (down to 1/4^3 of the leaf next to the point).
 const SHAPE_LEVELS: u8 = 3;
+
+/// A leaf's shape over its own reference domain (unit square or triangle, `Region::to_face`):
+/// bilinear through its quarters' centre values G_j (a quad, nodes ¼ and ¾ each way), or
+/// linear through its three corner quarters' centroids (a triangle). The mean of either over
+/// any sub-rectangle or sub-triangle is its value at the centre, so a region's mean radiance
+/// is B̄_l + Ĝ(c) − Ĝ(leaf), with c the region's centre.
+struct LeafModel {
+    g: [[f64; 3]; 4],
+    tri: bool,
+}
+
+impl LeafModel {
+    /// The shape at local coordinates (a, b) of the leaf's reference domain.
+    fn at(&self, a: f64, b: f64) -> [f64; 3] {
+        let g = &self.g;
+        if self.tri {
+            // Corner quarters' centroids (1/6, 1/6), (2/3, 1/6), (1/6, 2/3).
+            let (da, db) = (2.0 * (a - 1.0 / 6.0), 2.0 * (b - 1.0 / 6.0));
+            std::array::from_fn(|ch| {
+                g[0][ch] + (g[1][ch] - g[0][ch]) * da + (g[2][ch] - g[0][ch]) * db
+            })
+        } else {
+            // Quarters 0..3 centred at (¼, ¼), (¾, ¼), (¾, ¾), (¼, ¾).
+            let hi = |x: f64| 2.0 * (x - 0.25);
+            let (sa, sb) = (hi(a), hi(b));
+            let w = [
+                (1.0 - sa) * (1.0 - sb),
+                sa * (1.0 - sb),
+                sa * sb,
+                (1.0 - sa) * sb,
+            ];
+            std::array::from_fn(|ch| (0..4).map(|j| w[j] * g[j][ch]).sum())
+        }
+    }
+
+    /// The shape's mean over the whole leaf.
+    fn mean(&self) -> [f64; 3] {
+        if self.tri {
+            self.at(1.0 / 3.0, 1.0 / 3.0)
+        } else {
+            self.at(0.5, 0.5)
+        }
+    }
+}
+
+/// Local coordinates in `leaf`'s reference domain of face parameters `p` (the inverse of
+/// `Region::to_face`).
+fn local_in(leaf: &Region, p: [f64; 2]) -> [f64; 2] {
+    match *leaf {
+        Region::Tri(c) => {
+            let (x0, y0) = (c[1][0] - c[0][0], c[1][1] - c[0][1]);
+            let (x1, y1) = (c[2][0] - c[0][0], c[2][1] - c[0][1]);
+            let det = x0 * y1 - x1 * y0;
+            let (px, py) = (p[0] - c[0][0], p[1] - c[0][1]);
+            [(px * y1 - x1 * py) / det, (x0 * py - px * y0) / det]
+        }
+        Region::Quad { u0, u1, v0, v1 } => [(p[0] - u0) / (u1 - u0), (p[1] - v0) / (v1 - v0)],
+    }
+}
 
 /// What `Transport::shaped_region` reads a leaf for.
 struct ShapeCtx<'a> {
@@ -26,6 +85,11 @@ struct ShapeCtx<'a> {
     rho_max: f64,
     shape: &'a LeafShape<'a>,
     fl: &'a PlacedFace,
+    /// The leaf's region and radiance B̄_l at t.
+    leaf: Region,
+    b: [f64; 3],
+    /// The leaf's shape, fetched the first time a region of it is read with it.
+    model: std::cell::OnceCell<Option<(LeafModel, [f64; 3])>>,
 }
 
 impl Transport {
@@ -140,9 +204,12 @@ impl Transport {
                         rho_max,
                         shape,
                         fl: &fl,
+                        leaf: el.region,
+                        b: self.eval(h, l, t),
+                        model: std::cell::OnceCell::new(),
                     };
-                    let b = self.eval(h, l, t);
-                    if let Some(v) = self.shaped_region(&ctx, el.patch, &el.region, b, SHAPE_LEVELS)
+                    if let Some(v) =
+                        self.shaped_region(&ctx, el.patch, &el.region, ctx.b, SHAPE_LEVELS)
                     {
                         return v;
                     }
@@ -161,11 +228,12 @@ impl Transport {
     /// (B̄_l − Lₑ) exceeds `tol` (only the reflected part varies over a face: its emission Lₑ
     /// is uniform; the point is close to the leaf: a corner of a room, where the walls'
     /// nearest parts carry most of what the floor's corner sees), the quarters' radiances are
-    /// B_j = B̄_l + G_j − Σ_i a_i G_i, with G_j the leaf's own radiance gathered over the
-    /// quarter (`shape`: the same links evaluated there; the mean stays the solve's), and a
-    /// quarter x still sees unevenly is quartered again, `levels` more times at most (from
-    /// [`SHAPE_LEVELS`]). Here over `region` of the leaf, whose radiance there is `b`; None
-    /// where the region is read as its mean.
+    /// B_j = B̄_l + Ĝ(P_j) − Ĝ(P_l), with Ĝ the leaf's shape ([`LeafModel`], through the
+    /// leaf's own links evaluated at its quarters' centres by `shape`, once per leaf and
+    /// time; the mean stays the solve's) and Ĝ(P) its mean over P, and a quarter x still sees
+    /// unevenly is quartered again, `levels` more times at most (from [`SHAPE_LEVELS`]), with
+    /// the same shape. Here over `region` of the leaf, whose radiance there is `b`; None where
+    /// the region is read as its mean.
     fn shaped_region(
         &self,
         c: &ShapeCtx<'_>,
@@ -202,20 +270,29 @@ impl Transport {
         if c.rho_max * total * uneven * b_max <= c.tol {
             return None;
         }
-        let g = (c.shape)(c.l, region, c.t, c.vis)?;
-        let mut g_mean = [0.0; 3];
-        for (gj, a) in g.iter().zip(&areas) {
-            for ch in 0..3 {
-                g_mean[ch] += gj[ch] * a / area;
-            }
-        }
+        let (model, g_mean) = c
+            .model
+            .get_or_init(|| {
+                let g = (c.shape)(c.l, c.t, c.vis)?;
+                let m = LeafModel {
+                    g,
+                    tri: c.leaf.is_tri(),
+                };
+                let mean = m.mean();
+                Some((m, mean))
+            })
+            .as_ref()?;
         let mut out = [0.0; 3];
         let mut cast = 0u64;
-        for ((q, f), gj) in quarters.iter().zip(&f0).zip(&g) {
+        for (q, f) in quarters.iter().zip(&f0) {
             if *f <= 0.0 {
                 continue;
             }
-            let bq: [f64; 3] = std::array::from_fn(|ch| (b[ch] + gj[ch] - g_mean[ch]).max(0.0));
+            let (cs, k) = q.corner_array();
+            let centre = [0, 1].map(|i| cs[..k].iter().map(|p| p[i]).sum::<f64>() / k as f64);
+            let [la, lb] = local_in(&c.leaf, centre);
+            let gq = model.at(la, lb);
+            let bq: [f64; 3] = std::array::from_fn(|ch| (c.b[ch] + gq[ch] - g_mean[ch]).max(0.0));
             if let Some(v) = self.shaped_region(c, patch, q, bq, levels - 1) {
                 for ch in 0..3 {
                     out[ch] += v[ch];
