@@ -74,8 +74,9 @@ class STHR_PG_settings(bpy.types.PropertyGroup):
         name="Final Gather",
         description=(
             "Compute each vertex colour at the vertex itself from the solution's links, like a "
-            "Cycles vertex bake: sharp shadow and spot-cone edges, and the light of grouped "
-            "(clustered) surfaces read at the vertex. About twice the bake time; on faces with "
+            "Cycles vertex bake: sharp shadow and spot-cone edges, room corners and contact "
+            "edges, and the light of grouped (clustered) surfaces read at the vertex. Up to "
+            "five times the bake time; on faces with "
             "only four corners the face's mean is not kept"
         ),
         default=True,

@@ -33,8 +33,9 @@ def test_settings_mapping():
     assert s.frame_count == 8
     kw = s.solver_kwargs()
     assert kw["order"] == 3 and kw["threshold"] == 0.01 and kw["threads"] == 2 and kw["method"] == "space_time"
-    assert kw["final_gather"] is True
-    assert BakeSettings(frame_start=1, frame_end=2, fps=24.0, final_gather=False).solver_kwargs()["final_gather"] is False
+    assert kw["final_gather"] is True and kw["leaf_shapes"] is True
+    off = BakeSettings(frame_start=1, frame_end=2, fps=24.0, final_gather=False).solver_kwargs()
+    assert off["final_gather"] is False and off["leaf_shapes"] is False
     with pytest.raises(ValueError, match="no frame"):
         BakeSettings(frame_start=5, frame_end=4, fps=24.0).validate()
 

@@ -53,7 +53,9 @@ class BakeSettings:
         smoothing_angle: reconstruction smoothing angle, radians.
         threads: solver threads, 0 = all cores.
         final_gather: read each vertex colour by final gather at the corner (sharp shadow and
-            spot-cone edges inside large faces; slower, keeps the links while baking back).
+            spot-cone edges inside large faces; slower, keeps the links while baking back), with
+            the nearby leaves read with their shapes (``sthr.Settings.leaf_shapes``: a room's
+            corners and contact edges).
         collection: name of the collection whose meshes take part, or ``None`` for every
             visible mesh object of the scene ("" = the Collection choice with none chosen, an
             error).
@@ -105,5 +107,6 @@ class BakeSettings:
             "threads": self.threads,
             "smoothing_angle": self.smoothing_angle,
             "final_gather": self.final_gather,
+            "leaf_shapes": self.final_gather,
             "method": "space_time",
         }

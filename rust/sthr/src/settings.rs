@@ -80,9 +80,10 @@ pub struct Settings {
     /// The final gather reads a leaf emitter close to the gathered point with its shape:
     /// bilinear through the radiance its own links deliver at its quarters' centres, about its
     /// mean ([`crate::transport::Transport::point_from_subtree`]), where the kernel from the
-    /// point is uneven over it (a room's corners and contact edges). Off by default: it brings
-    /// the Add Shader parity room from 1.022 to 1.008 of Cycles at 2–5× the output time
-    /// (docs/algorithm.md), and is not yet measured on every parity row.
+    /// point is uneven over it (a room's corners and contact edges). It brings the Add Shader
+    /// parity room from 1.022 to 1.008 of Cycles at about twice the time of a final-gather
+    /// solve (docs/algorithm.md). Off by default here; the Blender add-on turns it on with its
+    /// final gather.
     pub leaf_shapes: bool,
 }
 
