@@ -119,17 +119,28 @@ impl Region {
         }
     }
 
-    /// How far inside the region a face-parameter point lies (≥ 0 inside; larger is deeper).
+    /// Local coordinates (a, b) of face parameters `p` in the region's reference domain: the
+    /// inverse of [`Region::to_face`].
     #[must_use]
-    pub fn inside_margin(&self, p: [f64; 2]) -> f64 {
+    pub fn to_local(&self, p: [f64; 2]) -> [f64; 2] {
         match *self {
             Region::Tri(c) => {
                 let (x0, y0) = (c[1][0] - c[0][0], c[1][1] - c[0][1]);
                 let (x1, y1) = (c[2][0] - c[0][0], c[2][1] - c[0][1]);
                 let det = x0 * y1 - x1 * y0;
                 let (px, py) = (p[0] - c[0][0], p[1] - c[0][1]);
-                let a = (px * y1 - x1 * py) / det;
-                let b = (x0 * py - px * y0) / det;
+                [(px * y1 - x1 * py) / det, (x0 * py - px * y0) / det]
+            }
+            Region::Quad { u0, u1, v0, v1 } => [(p[0] - u0) / (u1 - u0), (p[1] - v0) / (v1 - v0)],
+        }
+    }
+
+    /// How far inside the region a face-parameter point lies (≥ 0 inside; larger is deeper).
+    #[must_use]
+    pub fn inside_margin(&self, p: [f64; 2]) -> f64 {
+        match *self {
+            Region::Tri(_) => {
+                let [a, b] = self.to_local(p);
                 a.min(b).min(1.0 - a - b)
             }
             Region::Quad { u0, u1, v0, v1 } => {

@@ -58,21 +58,6 @@ impl LeafModel {
     }
 }
 
-/// Local coordinates in `leaf`'s reference domain of face parameters `p` (the inverse of
-/// `Region::to_face`).
-fn local_in(leaf: &Region, p: [f64; 2]) -> [f64; 2] {
-    match *leaf {
-        Region::Tri(c) => {
-            let (x0, y0) = (c[1][0] - c[0][0], c[1][1] - c[0][1]);
-            let (x1, y1) = (c[2][0] - c[0][0], c[2][1] - c[0][1]);
-            let det = x0 * y1 - x1 * y0;
-            let (px, py) = (p[0] - c[0][0], p[1] - c[0][1]);
-            [(px * y1 - x1 * py) / det, (x0 * py - px * y0) / det]
-        }
-        Region::Quad { u0, u1, v0, v1 } => [(p[0] - u0) / (u1 - u0), (p[1] - v0) / (v1 - v0)],
-    }
-}
-
 /// What `Transport::shaped_region` reads a leaf for.
 struct ShapeCtx<'a> {
     recv_patch: u32,
@@ -290,7 +275,7 @@ impl Transport {
             }
             let (cs, k) = q.corner_array();
             let centre = [0, 1].map(|i| cs[..k].iter().map(|p| p[i]).sum::<f64>() / k as f64);
-            let [la, lb] = local_in(&c.leaf, centre);
+            let [la, lb] = c.leaf.to_local(centre);
             let gq = model.at(la, lb);
             let bq: [f64; 3] = std::array::from_fn(|ch| (c.b[ch] + gq[ch] - g_mean[ch]).max(0.0));
             if let Some(v) = self.shaped_region(c, patch, q, bq, levels - 1) {
