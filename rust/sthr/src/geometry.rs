@@ -119,6 +119,16 @@ impl Region {
         }
     }
 
+    /// The region's centre (centroid) in face parameters.
+    #[must_use]
+    pub fn centre(&self) -> [f64; 2] {
+        if self.is_tri() {
+            self.to_face(1.0 / 3.0, 1.0 / 3.0)
+        } else {
+            self.to_face(0.5, 0.5)
+        }
+    }
+
     /// Local coordinates (a, b) of face parameters `p` in the region's reference domain: the
     /// inverse of [`Region::to_face`].
     #[must_use]

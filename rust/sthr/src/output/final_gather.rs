@@ -77,22 +77,12 @@ fn gathered_on(
             return Some(*v);
         }
         let el = h.get(leaf);
-        // Each quarter's centre (centroid).
-        let (a, b) = if el.region.is_tri() {
-            (1.0 / 3.0, 1.0 / 3.0)
-        } else {
-            (0.5, 0.5)
-        };
-        let out = el.region.split4().map(|q| {
-            gathered_on(
-                part,
-                el.patch,
-                q.to_face(a, b),
-                &[t],
-                None,
-                Mode::Shape(vis),
-            )[0]
-        });
+        // At each quarter's centre; a triangle's shape uses its three corner quarters only.
+        let used = if el.region.is_tri() { 3 } else { 4 };
+        let mut out = [[0.0; 3]; 4];
+        for (o, q) in out.iter_mut().zip(el.region.split4()).take(used) {
+            *o = gathered_on(part, el.patch, q.centre(), &[t], None, Mode::Shape(vis))[0];
+        }
         let mut cache = part.leaf_shapes.lock().ok()?;
         if cache.len() >= SHAPE_CACHE {
             cache.clear();

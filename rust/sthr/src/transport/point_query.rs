@@ -4,8 +4,9 @@
 use super::*;
 
 /// A leaf emitter's own radiance at time t, as its links deliver it at the centres of its
-/// four quarters (`Region::split4`; the final gather's, without shapes), given a snapshot of
-/// the scene at t; None where it is not known. [`Transport::point_from_subtree`] fits its
+/// four quarters (`Region::split4`; the final gather's, without shapes; a triangle's centre
+/// quarter is not used and may be left at zero), given a snapshot of the scene at t; None
+/// where it is not known. [`Transport::point_from_subtree`] fits its
 /// shape through them ([`LeafModel`]).
 pub type LeafShape<'a> =
     dyn Fn(ElemId, f64, &dyn VisibilityAt) -> Option<[[f64; 3]; 4]> + Sync + 'a;
@@ -70,9 +71,10 @@ struct ShapeCtx<'a> {
     rho_max: f64,
     shape: &'a LeafShape<'a>,
     fl: &'a PlacedFace,
-    /// The leaf's region and radiance B̄_l at t.
+    /// The leaf's region, radiance B̄_l and emission Lₑ at t.
     leaf: Region,
     b: [f64; 3],
+    e: [f64; 3],
     /// The leaf's shape, fetched the first time a region of it is read with it.
     model: std::cell::OnceCell<Option<(LeafModel, [f64; 3])>>,
 }
@@ -191,6 +193,7 @@ impl Transport {
                         fl: &fl,
                         leaf: el.region,
                         b: self.eval(h, l, t),
+                        e: self.emission_at(el.patch, t),
                         model: std::cell::OnceCell::new(),
                     };
                     if let Some(v) =
@@ -250,8 +253,7 @@ impl Transport {
                 .map(|(f, a)| (f / total - a / area).abs())
                 .sum::<f64>();
         // Only the reflected part B − Lₑ varies over a leaf (a face's emission is uniform).
-        let e = self.emission_at(patch, c.t);
-        let b_max = (0..3).map(|ch| b[ch] - e[ch]).fold(0.0, f64::max);
+        let b_max = (0..3).map(|ch| b[ch] - c.e[ch]).fold(0.0, f64::max);
         if c.rho_max * total * uneven * b_max <= c.tol {
             return None;
         }
@@ -273,9 +275,7 @@ impl Transport {
             if *f <= 0.0 {
                 continue;
             }
-            let (cs, k) = q.corner_array();
-            let centre = [0, 1].map(|i| cs[..k].iter().map(|p| p[i]).sum::<f64>() / k as f64);
-            let [la, lb] = c.leaf.to_local(centre);
+            let [la, lb] = c.leaf.to_local(q.centre());
             let gq = model.at(la, lb);
             let bq: [f64; 3] = std::array::from_fn(|ch| (c.b[ch] + gq[ch] - g_mean[ch]).max(0.0));
             if let Some(v) = self.shaped_region(c, patch, q, bq, levels - 1) {
