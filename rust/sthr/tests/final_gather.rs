@@ -363,8 +363,13 @@ fn a_vertex_inside_a_flat_surface_is_gathered_at_the_vertex() {
 /// The wall x = 0, y, z ∈ [0, 1] facing +x (reflectance `rho_w`, emission `emit_w`), and a
 /// 5 cm probe of reflectance `rho_p` on the floor at its foot, facing up.
 fn wall_and_probe(rho_w: [f64; 3], emit_w: [f64; 3], rho_p: f64) -> Scene {
+    wall_and_probe_over(1, rho_w, emit_w, rho_p)
+}
+
+/// [`wall_and_probe`] over `frames` frames.
+fn wall_and_probe_over(frames: usize, rho_w: [f64; 3], emit_w: [f64; 3], rho_p: f64) -> Scene {
     use sthr::scenes::quad_mesh;
-    let mut scene = Scene::new(1, 1, 24.0);
+    let mut scene = Scene::new(1, frames, 24.0);
     scene.add_object(
         "wall",
         quad_mesh([
@@ -395,6 +400,11 @@ fn wall_and_probe(rho_w: [f64; 3], emit_w: [f64; 3], rho_p: f64) -> Scene {
 /// What the final gather reads at the probe of [`wall_and_probe`], 1 cm from the wall, with
 /// or without leaf shapes (both faces kept one element each: `min_area_fraction = 1`).
 fn probe_reading(scene: &Scene, leaf_shapes: bool) -> [f64; 3] {
+    probe_readings(scene, leaf_shapes)[0]
+}
+
+/// [`probe_reading`] at every frame of the scene.
+fn probe_readings(scene: &Scene, leaf_shapes: bool) -> Vec<[f64; 3]> {
     let settings = Settings {
         threshold: 1e-3,
         min_area_fraction: 1.0,
@@ -403,7 +413,23 @@ fn probe_reading(scene: &Scene, leaf_shapes: bool) -> [f64; 3] {
         ..Settings::default()
     };
     let sol = solve(scene, &settings, &Progress::new()).expect("solve");
-    sol.gathered_at(1, 0, [0.2, 0.5], 0).expect("links kept")
+    let frames: Vec<usize> = (0..scene.frames.count).collect();
+    sol.gathered_frames(1, 0, [0.2, 0.5], &frames)
+        .expect("links kept")
+}
+
+/// The lamp of [`a_point_near_a_wall_reads_the_wall_with_its_shape`], 15 cm above the probe
+/// and 30 cm from the wall, at `intensity` per frame.
+fn lamp_over(intensity: Vec<f64>) -> Light {
+    Light {
+        name: "lamp".into(),
+        kind: LightKind::Point,
+        position: vec![[0.3, 0.5, 0.15]],
+        direction: vec![],
+        color: vec![[1.0; 3]],
+        intensity,
+        radius: 0.0,
+    }
 }
 
 /// A point 1 cm from a wall that a lamp lights unevenly, the wall one leaf: the final gather
@@ -424,15 +450,7 @@ fn a_point_near_a_wall_reads_the_wall_with_its_shape() {
     let (rho_w, rho_p, intensity) = (0.5, 1e-3, 1.0);
     let lamp = DVec3::new(0.3, 0.5, 0.15);
     let mut scene = wall_and_probe([rho_w; 3], [0.0; 3], rho_p);
-    scene.lights.push(Light {
-        name: "lamp".into(),
-        kind: LightKind::Point,
-        position: vec![lamp.to_array()],
-        direction: vec![],
-        color: vec![[1.0; 3]],
-        intensity: vec![intensity],
-        radius: 0.0,
-    });
+    scene.lights.push(lamp_over(vec![intensity]));
     let x = DVec3::new(0.01, 0.5, 0.0);
     let wall_radiance = |y: DVec3| {
         let d = lamp - y;
@@ -483,4 +501,37 @@ fn an_emitters_uniform_emission_has_no_shape() {
     let (shaped, mean) = (probe_reading(&scene, true), probe_reading(&scene, false));
     assert!(mean[0] > 0.0, "the probe sees the wall: {mean:?}");
     assert_eq!(shaped, mean);
+}
+
+/// A leaf's shape follows its radiance in time: with the lamp of the wall-and-probe test
+/// ramping linearly 1 → 9 over 9 frames, everything the probe reads is proportional to the
+/// lamp's intensity, so each frame's shaped reading ÷ I(f) is the static reading at I = 1. The
+/// shape is taken at its leaf interval's L Gauss nodes and read between them, degree L − 1 in
+/// time like the leaf's own radiance (M2 here: exact for a linear ramp), so the tolerance is
+/// rounding's, 1e-9. (A shape taken once per leaf, at its interval's middle, reads frame 0
+/// 6.8 % high: the aligned time tree's leaves are shorter than the clip.)
+#[test]
+fn a_leaf_shape_follows_a_ramped_light_at_every_frame() {
+    let frames = 9;
+    let mut scene = wall_and_probe_over(frames, [0.5; 3], [0.0; 3], 1e-3);
+    let ramp: Vec<f64> = (0..frames).map(|f| 1.0 + f as f64).collect();
+    scene.lights.push(lamp_over(ramp.clone()));
+    let mut still = wall_and_probe([0.5; 3], [0.0; 3], 1e-3);
+    still.lights.push(lamp_over(vec![1.0]));
+    let (unit, unit_mean) = (
+        probe_reading(&still, true)[0],
+        probe_reading(&still, false)[0],
+    );
+    assert!(
+        (unit - unit_mean).abs() > 0.05 * unit,
+        "the shape matters here: {unit} against the mean's {unit_mean}"
+    );
+    for (f, (v, i)) in probe_readings(&scene, true).iter().zip(&ramp).enumerate() {
+        let r = v[0] / i / unit - 1.0;
+        assert!(
+            r.abs() < 1e-9,
+            "frame {f}: {:.3e} ÷ I off by {r:+.3e}",
+            v[0]
+        );
+    }
 }

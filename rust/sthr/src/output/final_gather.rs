@@ -3,11 +3,54 @@
 //! sampling built on it.
 
 use super::{Part, Solution, Source};
+use crate::basis::MAX_ORDER;
 use crate::hierarchy::{ElemId, Rgb};
 use rayon::prelude::*;
 
-/// Entries of [`Part::leaf_shapes`] kept at most (≈ 130 bytes each).
-const SHAPE_CACHE: usize = 200_000;
+/// Entries of [`Part::leaf_shapes`] kept at most (≈ 330 bytes each).
+const SHAPE_CACHE: usize = 100_000;
+
+/// A leaf's shape over its interval: its quarters' centre values (`Region::split4`) at the
+/// interval's L Gauss–Legendre time nodes (L the time basis' order; one node in a frozen
+/// clock), read at t by Lagrange interpolation through them. That is the time resolution the
+/// solve gives the leaf's own radiance, degree L − 1 over its interval (seed §3.1), for what is
+/// a correction of that radiance inside the leaf; reading each frame's shape from its own
+/// gathers would cost one set of four gathers per frame and leaf.
+#[derive(Debug, Clone, Copy)]
+pub struct ShapeNodes {
+    times: [f64; MAX_ORDER],
+    g: [[[f64; 3]; 4]; MAX_ORDER],
+    n: usize,
+}
+
+impl ShapeNodes {
+    /// The time nodes of a leaf's interval `iv`.
+    fn times(tr: &crate::transport::Transport, iv: crate::basis::Interval) -> Vec<f64> {
+        let rule = crate::quadrature::gauss_legendre(tr.order);
+        tr.clock
+            .nodes_in(iv, &rule, 1)
+            .into_iter()
+            .map(|(t, _)| t)
+            .collect()
+    }
+
+    /// The quarters' values at t: Σ_i g_i Π_{j≠i} (t − t_j) / (t_i − t_j).
+    fn at(&self, t: f64) -> [[f64; 3]; 4] {
+        let mut out = [[0.0; 3]; 4];
+        for i in 0..self.n {
+            let w: f64 = (0..self.n)
+                .filter(|&j| j != i)
+                .map(|j| (t - self.times[j]) / (self.times[i] - self.times[j]))
+                .product();
+            for (o, g) in out.iter_mut().zip(&self.g[i]) {
+                for ch in 0..3 {
+                    o[ch] += w * g[ch];
+                }
+            }
+        }
+        out
+    }
+}
 
 /// A link kept for the final gather: its receiver, its source and the value it gathered over
 /// the receiver (time coefficients per channel, I_kl·B_l or a light's vector).
@@ -47,10 +90,20 @@ pub struct MemberLink {
 enum Mode<'a> {
     /// A point of the output: leaf emitters are read with their shapes where [`Part::shapes`].
     Output,
-    /// A point inside a leaf emitter, for its shape ([`crate::transport::LeafShape`]): one
-    /// time, read with the caller's snapshot of the scene at that time (the one its own point
-    /// is gathered with), every emitter as its mean.
-    Shape(&'a dyn crate::visibility::VisibilityAt),
+    /// A point inside a leaf emitter, for its shape ([`ShapeNodes`]): read at each time with
+    /// the given snapshot of the scene at that time, every emitter as its mean.
+    Shape(&'a [&'a dyn crate::visibility::VisibilityAt]),
+}
+
+/// A snapshot of the scene at each time, for every object.
+fn snapshots_at<'a>(
+    tr: &'a crate::transport::Transport,
+    times: &[f64],
+) -> Vec<Box<dyn crate::visibility::VisibilityAt + 'a>> {
+    times
+        .iter()
+        .map(|&t| crate::visibility::Visibility::at(&tr.visibility, t))
+        .collect()
 }
 
 /// Final gather on one patch at face parameters `uv` and times `times` (see
@@ -66,29 +119,44 @@ fn gathered_on(
     mode: Mode<'_>,
 ) -> Vec<[f64; 3]> {
     let (h, tr) = (&part.hierarchy, &part.transport);
-    // A leaf emitter's shape at t: its own gather, without shapes, at its quarters' centres.
-    // Cached (bounded: cleared past SHAPE_CACHE entries, which changes no value).
-    let shape_of = |leaf: ElemId,
-                    t: f64,
-                    vis: &dyn crate::visibility::VisibilityAt|
-     -> Option<[[f64; 3]; 4]> {
-        let key = (leaf, t.to_bits());
-        if let Some(v) = part.leaf_shapes.lock().ok()?.get(&key) {
-            return Some(*v);
+    // A leaf emitter's shape at t: its own gather, without shapes, at its quarters' centres
+    // and its interval's time nodes, read at t between them (`ShapeNodes`). Cached per leaf
+    // (bounded: cleared past SHAPE_CACHE entries, which changes no value).
+    let shape_of = |leaf: ElemId, t: f64| -> Option<[[f64; 3]; 4]> {
+        if let Some(v) = part.leaf_shapes.lock().ok()?.get(&leaf) {
+            return Some(v.at(t));
         }
         let el = h.get(leaf);
+        let nodes = ShapeNodes::times(tr, el.interval);
+        let owned = snapshots_at(tr, &nodes);
+        let snaps: Vec<_> = owned.iter().map(|s| &**s).collect();
+        let mut shape = ShapeNodes {
+            times: [0.0; MAX_ORDER],
+            g: [[[0.0; 3]; 4]; MAX_ORDER],
+            n: nodes.len(),
+        };
+        shape.times[..nodes.len()].copy_from_slice(&nodes);
         // At each quarter's centre; a triangle's shape uses its three corner quarters only.
         let used = if el.region.is_tri() { 3 } else { 4 };
-        let mut out = [[0.0; 3]; 4];
-        for (o, q) in out.iter_mut().zip(el.region.split4()).take(used) {
-            *o = gathered_on(part, el.patch, q.centre(), &[t], None, Mode::Shape(vis))[0];
+        for (j, q) in el.region.split4().iter().enumerate().take(used) {
+            let g = gathered_on(
+                part,
+                el.patch,
+                q.centre(),
+                &nodes,
+                None,
+                Mode::Shape(&snaps),
+            );
+            for (node, v) in shape.g.iter_mut().zip(g) {
+                node[j] = v;
+            }
         }
         let mut cache = part.leaf_shapes.lock().ok()?;
         if cache.len() >= SHAPE_CACHE {
             cache.clear();
         }
-        cache.insert(key, out);
-        Some(out)
+        cache.insert(leaf, shape);
+        Some(shape.at(t))
     };
     let shape: Option<&crate::transport::LeafShape<'_>> = match mode {
         Mode::Output if part.shapes => Some(&shape_of),
@@ -128,17 +196,14 @@ fn gathered_on(
     };
     let mut out = Vec::with_capacity(times.len());
     // The scene at each time: an output gather's own snapshots, a shape's its caller's.
-    let snapshots: Vec<_> = match mode {
-        Mode::Output => times
-            .iter()
-            .map(|&t| crate::visibility::Visibility::at(&tr.visibility, t))
-            .collect(),
+    let owned = match mode {
+        Mode::Output => snapshots_at(tr, times),
         Mode::Shape(_) => Vec::new(),
     };
     let vis_of = |i: usize| -> &dyn crate::visibility::VisibilityAt {
         match mode {
-            Mode::Shape(v) => v,
-            Mode::Output => &*snapshots[i],
+            Mode::Shape(v) => v[i],
+            Mode::Output => &*owned[i],
         }
     };
     let places: Vec<(glam::DVec3, glam::DVec3)> = times.iter().map(|&t| at(t)).collect();
@@ -210,11 +275,11 @@ fn gathered_on(
                 if g.constant && crate::cluster::is_cluster(e) && g.interval == root_iv =>
             {
                 let members = &part.clusters.get(e).members;
-                // Read at the middle of the interval, or, for a shape (one time, its caller's
-                // snapshot), at that time: the kernel is the same.
+                // Read at the middle of the interval, or, for a shape, at its first time with
+                // that time's snapshot: the kernel is the same.
                 let owned;
                 let (tm, vis) = match mode {
-                    Mode::Shape(v) => (times[0], v),
+                    Mode::Shape(v) => (times[0], v[0]),
                     Mode::Output => {
                         let tm = tr.clock.mid(g.interval);
                         owned = crate::visibility::Visibility::at(&tr.visibility, tm);

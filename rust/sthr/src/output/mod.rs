@@ -45,14 +45,12 @@ pub struct Part {
     pub profiles: crate::time_detail::Profiles,
     /// `Settings::leaf_shapes`.
     pub shapes: bool,
-    /// The final gather's leaf shapes, by leaf and time ([`ShapeKey`]): each leaf's radiance
-    /// at its quarters' centres, computed once ([`Transport::point_from_subtree`]); a pure
-    /// function of its key, so the output does not depend on which thread filled it.
-    pub leaf_shapes: std::sync::Mutex<std::collections::HashMap<ShapeKey, [[f64; 3]; 4]>>,
+    /// The final gather's leaf shapes, by leaf ([`final_gather::ShapeNodes`]): each leaf's
+    /// radiance at its quarters' centres at its interval's time nodes, computed once
+    /// ([`Transport::point_from_subtree`]); a pure function of the leaf, so the output does not
+    /// depend on which thread filled it.
+    pub leaf_shapes: std::sync::Mutex<std::collections::HashMap<ElemId, final_gather::ShapeNodes>>,
 }
-
-/// A leaf shape's key: the leaf and the bits of t.
-pub type ShapeKey = (ElemId, u64);
 
 /// Where a link's light comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -5,11 +5,9 @@ use super::*;
 
 /// A leaf emitter's own radiance at time t, as its links deliver it at the centres of its
 /// four quarters (`Region::split4`; the final gather's, without shapes; a triangle's centre
-/// quarter is not used and may be left at zero), given a snapshot of the scene at t; None
-/// where it is not known. [`Transport::point_from_subtree`] fits its
+/// quarter is not used and may be left at zero); None where it is not known. [`Transport::point_from_subtree`] fits its
 /// shape through them ([`LeafModel`]).
-pub type LeafShape<'a> =
-    dyn Fn(ElemId, f64, &dyn VisibilityAt) -> Option<[[f64; 3]; 4]> + Sync + 'a;
+pub type LeafShape<'a> = dyn Fn(ElemId, f64) -> Option<[[f64; 3]; 4]> + 'a;
 
 /// How many times a leaf is quartered for [`Transport::point_from_subtree`]'s shape reading
 /// (down to 1/4^3 of the leaf next to the point).
@@ -260,7 +258,7 @@ impl Transport {
         let (model, g_mean) = c
             .model
             .get_or_init(|| {
-                let g = (c.shape)(c.l, c.t, c.vis)?;
+                let g = (c.shape)(c.l, c.t)?;
                 let m = LeafModel {
                     g,
                     tri: c.leaf.is_tri(),
