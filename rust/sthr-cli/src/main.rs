@@ -122,8 +122,8 @@ struct SolveArgs {
     no_shaft_culling: bool,
     /// With --final-gather: read a leaf emitter close to the gathered point with its shape
     /// (bilinear through the radiance its links deliver at its quarters' centres) rather than
-    /// its mean: rooms' corners and contact edges come out closer, at 2–5× the output time (see
-    /// docs/algorithm.md).
+    /// its mean: rooms' corners and contact edges come out closer, at 1.3–5× the output time
+    /// (see docs/algorithm.md).
     #[arg(long)]
     leaf_shapes: bool,
     /// Keep links whose reflected radiance stays below this fraction of ε unrefined (default 0:

@@ -81,8 +81,8 @@ pub struct Settings {
     /// bilinear through the radiance its own links deliver at its quarters' centres, about its
     /// mean ([`crate::transport::Transport::point_from_subtree`]), where the kernel from the
     /// point is uneven over it (a room's corners and contact edges). It brings the Add Shader
-    /// parity room from 1.022 to 1.008 of Cycles at about twice the time of a final-gather
-    /// solve (docs/algorithm.md). Off by default here; the Blender add-on turns it on with its
+    /// parity room from 1.022 to 1.008 of Cycles; the lit room's 24-frame final-gather solve
+    /// takes 1.1–1.5× as long with it (docs/algorithm.md). Off by default here; the Blender add-on turns it on with its
     /// final gather.
     pub leaf_shapes: bool,
 }

@@ -12,10 +12,10 @@ const SHAPE_CACHE: usize = 100_000;
 
 /// A leaf's shape over its interval: its quarters' centre values (`Region::split4`) at the
 /// interval's L Gauss–Legendre time nodes (L the time basis' order), or at its frames where it
-/// holds at most L, read at t by Lagrange interpolation through them. That is the time resolution the
-/// solve gives the leaf's own radiance, degree L − 1 over its interval (seed §3.1), for what is
-/// a correction of that radiance inside the leaf; reading each frame's shape from its own
-/// gathers would cost one set of four gathers per frame and leaf.
+/// holds at most L, read at t by Lagrange interpolation through them. That is the time
+/// resolution the solve gives the leaf's own radiance, degree L − 1 over its interval (seed
+/// §3.1), for what is a correction of that radiance inside the leaf; reading each frame's shape
+/// from its own gathers would cost one set of four gathers per frame and leaf.
 #[derive(Debug, Clone, Copy)]
 pub struct ShapeNodes {
     times: [f64; MAX_ORDER],
@@ -29,7 +29,7 @@ impl ShapeNodes {
     /// the L Gauss nodes.
     fn times(tr: &crate::transport::Transport, iv: crate::basis::Interval) -> Vec<f64> {
         let frames = tr.clock.frame_times(iv);
-        if !frames.is_empty() && frames.len() <= tr.order.min(MAX_ORDER) {
+        if !frames.is_empty() && frames.len() <= tr.order {
             return frames;
         }
         let rule = crate::quadrature::gauss_legendre(tr.order);

@@ -5,8 +5,8 @@ use super::*;
 
 /// A leaf emitter's own radiance at time t, as its links deliver it at the centres of its
 /// four quarters (`Region::split4`; the final gather's, without shapes; a triangle's centre
-/// quarter is not used and may be left at zero); None where it is not known. [`Transport::point_from_subtree`] fits its
-/// shape through them ([`LeafModel`]).
+/// quarter is not used and may be left at zero); None where it is not known.
+/// [`Transport::point_from_subtree`] fits its shape through them ([`LeafModel`]).
 pub type LeafShape<'a> = dyn Fn(ElemId, f64) -> Option<[[f64; 3]; 4]> + 'a;
 
 /// How many times a leaf is quartered for [`Transport::point_from_subtree`]'s shape reading
@@ -215,8 +215,8 @@ impl Transport {
     /// is uniform; the point is close to the leaf: a corner of a room, where the walls'
     /// nearest parts carry most of what the floor's corner sees), the quarters' radiances are
     /// B_j = B̄_l + Ĝ(P_j) − Ĝ(P_l), with Ĝ the leaf's shape ([`LeafModel`], through the
-    /// leaf's own links evaluated at its quarters' centres by `shape`, once per leaf and
-    /// time; the mean stays the solve's) and Ĝ(P) its mean over P, and a quarter x still sees
+    /// leaf's own links evaluated at its quarters' centres by `shape`, once per leaf at its
+    /// interval's time nodes; the mean stays the solve's) and Ĝ(P) its mean over P, and a quarter x still sees
     /// unevenly is quartered again, `levels` more times at most (from [`SHAPE_LEVELS`]), with
     /// the same shape. Here over `region` of the leaf, whose radiance there is `b`; None where
     /// the region is read as its mean.
