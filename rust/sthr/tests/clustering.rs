@@ -290,3 +290,73 @@ fn final_gather_reads_cluster_links_at_points() {
         "gathered L1 {l1} not below the leaf values' {l1_0}"
     );
 }
+
+/// One frame of a clip as a scene of its own: every track read at frame index `k` (the pose a
+/// one-frame bake of that frame exports).
+fn frame_of(scene: &sthr::Scene, k: usize) -> sthr::Scene {
+    use sthr::scene::track;
+    fn at<T: Copy>(v: &mut Vec<T>, k: usize) {
+        if let Some(x) = track(v, k) {
+            *v = vec![x];
+        }
+    }
+    let mut s = scene.clone();
+    s.frames.start = scene.frames.number(k);
+    s.frames.count = 1;
+    for o in &mut s.objects {
+        at(&mut o.world_from_object, k);
+        at(&mut o.emission_scale, k);
+    }
+    for l in &mut s.lights {
+        at(&mut l.position, k);
+        at(&mut l.direction, k);
+        at(&mut l.color, k);
+        at(&mut l.intensity, k);
+    }
+    s
+}
+
+/// A cluster link's bias (the mean of its errors at the control points, one sign over all it
+/// lights) adds up with the biases of the other links of its receiver and of the links to the
+/// clusters above it, so it is held to ε/5 (`CLUSTER_BIAS_WEIGHT`) while the spread about it is
+/// held to ε. The lit room (1 700 faces, clustered as by default) solved at its middle frame
+/// alone: every object's mean within ε·scale/5 of the clustered solve at ε/4, which is within
+/// 0.15 ε·scale of the unclustered solve on the Blender twin of this room. Charging the bias once
+/// (as the spread), a one-frame bake of the room was 3–12 % dark on every surface (the floor
+/// 0.55 ε·scale below the ε/4 solve on the Blender twin, 0.59 below the unclustered one), while
+/// a bake of the whole clip was right at that frame: there the links' control errors vary in
+/// time and refined the same links.
+#[test]
+fn a_one_frame_solve_is_not_biased_by_its_cluster_links() {
+    let scene = frame_of(&sthr::scenes::lit_room(24, 0.2), 11);
+    let eps = Settings::default().threshold;
+    let at = |threshold: f64| {
+        let settings = Settings {
+            threshold,
+            ..Settings::default()
+        };
+        solve(&scene, &settings, &Progress::new()).expect("solve")
+    };
+    let (coarse, fine) = (at(eps), at(eps / 4.0));
+    let tol = eps * fine.stats.radiance_scale;
+    let (mc, mf) = (coarse.object_means(0), fine.object_means(0));
+    let mut worst: (f64, &str) = (0.0, "");
+    for (i, o) in scene.objects.iter().enumerate() {
+        for ch in 0..3 {
+            let d = (mc[i][ch] - mf[i][ch]).abs() / tol;
+            if d > worst.0 {
+                worst = (d, &o.name);
+            }
+        }
+    }
+    println!(
+        "lit room, frame 12 alone: object means at most {:.3} ε·scale from ε/4 ({}), links {} / {}",
+        worst.0, worst.1, coarse.stats.links, fine.stats.links
+    );
+    assert!(
+        worst.0 <= 0.2,
+        "'{}' is {:.3} ε·scale from its mean at ε/4",
+        worst.1,
+        worst.0
+    );
+}

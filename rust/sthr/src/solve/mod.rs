@@ -115,6 +115,17 @@ impl Link {
 /// ceiling's first frame came out at 0.33 of a static solve of it; with 5, within 1 %.
 pub const TIME_COHERENCE: f64 = 5.0;
 
+/// How many times a cluster link's bias is charged against ε (the verdict on a cluster link): the mean
+/// of its errors over the control points and times has one sign over everything the link
+/// lights, and it adds up with the biases of the receiver's other links and of the links to
+/// the clusters above it (a cluster receiver hands its light to every member), so it is held to
+/// ε/5 while the spread about it is held to ε, as other errors that share a sign over a surface
+/// ([`TIME_COHERENCE`]). Charged once, the Blender lit room (`examples/blender/room.py`) baked
+/// at frame 12 alone came out 3–12 % dark on every surface (the floor 0.59 ε·scale under the
+/// unclustered solve), while the bake of the whole clip was right at that frame; with 5 every
+/// object is within 0.14 ε·scale of the unclustered solve, at 0.2 % more links.
+pub const CLUSTER_BIAS_WEIGHT: f64 = 5.0;
+
 /// Approximate bytes of one element and one link (for statistics and the memory budget).
 const ELEMENT_BYTES: usize = std::mem::size_of::<Element>();
 fn link_bytes(l: &Link) -> usize {

@@ -322,7 +322,7 @@ impl Solver<'_> {
                 if !near {
                     if l.cluster_flags & CLUSTER_JUDGED != 0 && l.judged[2] > 0.0 {
                         let [dev, mean, _] = l.judged.map(f64::from);
-                        if b * (dev + mean) <= eps {
+                        if b * (dev + CLUSTER_BIAS_WEIGHT * mean) <= eps {
                             return Verdict::Keep;
                         }
                     }
@@ -345,19 +345,27 @@ impl Solver<'_> {
                         &view,
                     );
                     // Charged like an element link's ‖e‖∞: the largest deviation from the mean
-                    // error plus that mean (the link's bias on its receiver). (Charging the
-                    // bias 1/share times, as the emitter-spread bias of element links, refined
-                    // on the control points' sampling noise: on the 321-face room, 4× the time
-                    // for no better agreement with a fine unclustered solve.)
-                    let charged = e.max_deviation + e.mean.abs();
+                    // error plus that mean (the link's bias on its receiver), the bias
+                    // CLUSTER_BIAS_WEIGHT times, as it adds up over the links a face takes
+                    // light from. (Charging the bias 1/share times, as the emitter-spread bias
+                    // of element links, refined on the control points' sampling noise: on the
+                    // 321-face room, 4× the time for no better agreement with a fine
+                    // unclustered solve.)
+                    let charged = e.max_deviation + CLUSTER_BIAS_WEIGHT * e.mean.abs();
                     // A time split helps where the receiver then gets what the link delivers
                     // over each half on a basis over that half: a face (split in time as
                     // needed, `refine_cluster`). A cluster's members take the link's light on
                     // their bases over the whole animation, so there the link is split in space
                     // until its receivers are faces.
+                    // A link refined for its bias alone (it would pass with the bias charged
+                    // once) is split in space: the bias is the cluster approximation's, one
+                    // value over the interval, which halving the interval does not reduce.
+                    let bias_only = e.max_deviation + e.mean.abs() <= eps;
                     let v = match decide(charged, &e.errors, e.points, e.times, eps) {
                         Verdict::Time
-                            if !self.tr.can_split_time(l.interval) || is_cluster(l.receiver) =>
+                            if bias_only
+                                || !self.tr.can_split_time(l.interval)
+                                || is_cluster(l.receiver) =>
                         {
                             Verdict::Space
                         }
