@@ -298,41 +298,16 @@ fn part_factors(
     part_factors_with(tr, h, parts, points, t, Some(tau), &*vis)
 }
 
-/// What each member of a cluster sends to point x (normal n) of patch `patch` at time t, per
-/// unit radiance: w_j = F(x → P_j(t)) V(x, P_j, t), so that the radiance the members send is
-///
-/// D(x, t) = Σ_j B_j(t) w_j,
-///
-/// with the oracle's factors and visibility ([`cluster_errors`]: Lambert's exact factor for
-/// members near x, point-to-point beyond, shadow rays to the members carrying the most by
-/// their time-mean radiance and their visible fraction for the rest), `vis` a snapshot of the
-/// scene at t. The final gather reads a cluster link's light at a point through it (seed §4;
-/// the link itself carries the cluster approximation of seed §3.5); where the link's kernel is
-/// constant, one set of weights serves every frame.
-#[allow(clippy::too_many_arguments)]
-#[must_use]
-pub fn member_weights(
-    tr: &Transport,
-    h: &Hierarchy,
-    members: &[ElemId],
-    x: DVec3,
-    n: DVec3,
-    patch: u32,
-    t: f64,
-    vis: &dyn VisibilityAt,
-) -> Vec<f64> {
-    let point = ControlPoint {
+/// The point a final gather reads at: x with normal n on `patch`, handed the whole value.
+fn gathered_point(tr: &Transport, x: DVec3, n: DVec3, patch: u32) -> ControlPoint {
+    ControlPoint {
         x,
         n,
         patch,
         rho: tr.patches[patch as usize].rho,
         share: 1.0,
         leads: true,
-    };
-    part_factors_with(tr, h, members, std::slice::from_ref(&point), t, None, vis)
-        .pop()
-        .map(|row| row.into_iter().map(|(f, v)| f * v).collect())
-        .unwrap_or_default()
+    }
 }
 
 /// Area-mean radiance of element `e`'s subtree at time t, its leaves' values at t weighted by
@@ -398,43 +373,138 @@ fn part_factors_with(
     tau: Option<f64>,
     vis: &dyn VisibilityAt,
 ) -> Vec<Vec<(f64, f64)>> {
-    let placed: Vec<_> = parts.iter().map(|&e| tr.place(h.get(e).patch, t)).collect();
-    let shape: Vec<(DVec3, f64, f64)> = parts
-        .iter()
-        .zip(&placed)
-        .map(|(&e, f)| {
-            let el = h.get(e);
-            if el.parent == u32::MAX {
-                let (c, r) = tr.whole_shape(el.patch, t);
-                return (c, r, el.area);
-            }
-            let (poly, n) = f.polygon(&el.region);
-            let c = poly[..n].iter().copied().sum::<DVec3>() / n as f64;
-            let r = poly[..n]
-                .iter()
-                .map(|q| (*q - c).length())
-                .fold(0.0, f64::max);
-            (c, r, el.area)
-        })
-        .collect();
-    let bright: Vec<f64> = parts
-        .iter()
-        .map(|&e| {
-            let b = match tau {
-                Some(tau) => value_at(tr, h, e, tau),
-                None => [0, 1, 2].map(|ch| h.get(e).b[ch][0]),
-            };
-            b.iter().copied().fold(0.0, f64::max).max(0.0)
-        })
-        .collect();
+    let geom = PartGeometry::new(tr, h, parts, t, tau);
     let mut cast = 0u64;
     let mut out: Vec<Vec<(f64, f64)>> = Vec::with_capacity(points.len());
     for p in points {
-        let two_x = tr.patches[p.patch as usize].two_sided;
-        let mut row: Vec<(f64, f64)> = parts
+        let mut row = geom.factors(tr, h, p);
+        if !p.leads {
+            if let Some(prev) = out.last() {
+                for (x, y) in row.iter_mut().zip(prev) {
+                    x.1 = y.1;
+                }
+            }
+            out.push(row);
+            continue;
+        }
+        let plan = geom.rays(&row);
+        cast += geom.cast(tr, h, p, &mut row, &plan, vis);
+        out.push(row);
+    }
+    tr.rays
+        .fetch_add(cast, std::sync::atomic::Ordering::Relaxed);
+    out
+}
+
+/// What each member of a cluster sends to point x (normal n) of patch `patch` at time t, per
+/// unit radiance: w_j = F(x → P_j(t)) V(x, P_j, t), so that the radiance the members send is
+///
+/// D(x, t) = Σ_j B_j(t) w_j,
+///
+/// with the oracle's factors and visibility ([`cluster_errors`]: Lambert's exact factor for
+/// members near x, point-to-point beyond, shadow rays to the members carrying the most by
+/// their time-mean radiance and their visible fraction for the rest). The final gather reads a cluster link's light at a point through it (seed §4;
+/// the link itself carries the cluster approximation of seed §3.5); where the link's kernel is
+/// constant, one set of weights serves every frame.
+///
+/// `vis` holds a snapshot of the scene at t, or snapshots at several times when neither x nor
+/// any member moves (x, n and the members are then read at t): the factors and
+/// the members that get shadow rays are then the same at every time (the members' brightness
+/// is their time mean), so they are found once and only the rays are cast at each time,
+/// against that time's snapshot (one set of weights per snapshot, each equal to a call with
+/// that snapshot alone).
+#[allow(clippy::too_many_arguments)]
+#[must_use]
+pub fn member_weights(
+    tr: &Transport,
+    h: &Hierarchy,
+    members: &[ElemId],
+    x: DVec3,
+    n: DVec3,
+    patch: u32,
+    t: f64,
+    vis: &[&dyn VisibilityAt],
+) -> Vec<Vec<f64>> {
+    let point = gathered_point(tr, x, n, patch);
+    let geom = PartGeometry::new(tr, h, members, t, None);
+    let row = geom.factors(tr, h, &point);
+    let plan = geom.rays(&row);
+    let mut cast = 0u64;
+    let out = vis
+        .iter()
+        .map(|v| {
+            let mut r = row.clone();
+            cast += geom.cast(tr, h, &point, &mut r, &plan, *v);
+            r.into_iter().map(|(f, v)| f * v).collect()
+        })
+        .collect();
+    tr.rays
+        .fetch_add(cast, std::sync::atomic::Ordering::Relaxed);
+    out
+}
+
+/// The emitter parts placed at one time, their centroids, radii and areas, and their
+/// brightness (at τ, or their time means).
+struct PartGeometry<'a> {
+    parts: &'a [ElemId],
+    placed: Vec<crate::geometry::PlacedFace>,
+    shape: Vec<(DVec3, f64, f64)>,
+    bright: Vec<f64>,
+}
+
+/// Which parts get shadow rays (in order) and which take the fraction seen by those.
+struct RayPlan {
+    carried: Vec<f64>,
+    tested: Vec<usize>,
+    rest: Vec<usize>,
+}
+
+impl<'a> PartGeometry<'a> {
+    fn new(tr: &Transport, h: &Hierarchy, parts: &'a [ElemId], t: f64, tau: Option<f64>) -> Self {
+        let placed: Vec<_> = parts.iter().map(|&e| tr.place(h.get(e).patch, t)).collect();
+        let shape: Vec<(DVec3, f64, f64)> = parts
             .iter()
             .zip(&placed)
-            .zip(&shape)
+            .map(|(&e, f)| {
+                let el = h.get(e);
+                if el.parent == u32::MAX {
+                    let (c, r) = tr.whole_shape(el.patch, t);
+                    return (c, r, el.area);
+                }
+                let (poly, n) = f.polygon(&el.region);
+                let c = poly[..n].iter().copied().sum::<DVec3>() / n as f64;
+                let r = poly[..n]
+                    .iter()
+                    .map(|q| (*q - c).length())
+                    .fold(0.0, f64::max);
+                (c, r, el.area)
+            })
+            .collect();
+        let bright: Vec<f64> = parts
+            .iter()
+            .map(|&e| {
+                let b = match tau {
+                    Some(tau) => value_at(tr, h, e, tau),
+                    None => [0, 1, 2].map(|ch| h.get(e).b[ch][0]),
+                };
+                b.iter().copied().fold(0.0, f64::max).max(0.0)
+            })
+            .collect();
+        PartGeometry {
+            parts,
+            placed,
+            shape,
+            bright,
+        }
+    }
+
+    /// Each part's unoccluded factor F(x → P_j) at point p, with visible fraction 1.
+    fn factors(&self, tr: &Transport, h: &Hierarchy, p: &ControlPoint) -> Vec<(f64, f64)> {
+        let two_x = tr.patches[p.patch as usize].two_sided;
+        self.parts
+            .iter()
+            .zip(&self.placed)
+            .zip(&self.shape)
             .map(|((&e, f), &(c, r, a))| {
                 let el = h.get(e);
                 let d = c - p.x;
@@ -451,61 +521,93 @@ fn part_factors_with(
                 };
                 (f_j, 1.0)
             })
-            .collect();
-        if !p.leads {
-            if let Some(prev) = out.last() {
-                for (x, y) in row.iter_mut().zip(prev) {
-                    x.1 = y.1;
-                }
-            }
-            out.push(row);
-            continue;
-        }
-        let carried: Vec<f64> = row.iter().zip(&bright).map(|((f, _), b)| f * b).collect();
-        let total: f64 = carried.iter().sum();
-        if total > 0.0 {
-            let mut order: Vec<usize> = (0..parts.len()).filter(|&j| carried[j] > 0.0).collect();
-            order.sort_by(|&a, &b| carried[b].total_cmp(&carried[a]).then(a.cmp(&b)));
-            let (mut covered, mut seen) = (0.0, 0.0);
-            let mut tested = 0usize;
-            let rp = &tr.patches[p.patch as usize];
-            for &j in &order {
-                if tested >= RAY_MEMBERS || covered >= 0.9 * total {
-                    break;
-                }
-                let el = h.get(parts[j]);
-                let v = if parts.len() == 1 {
-                    tr.visible_fraction(
-                        p.x,
-                        p.n,
-                        p.patch,
-                        &placed[j],
-                        &el.region,
-                        el.patch,
-                        &mut |a, b, ends| {
-                            cast += 1;
-                            vis.visible(a, b, ends)
-                        },
-                    )
-                } else {
-                    let ep = &tr.patches[el.patch as usize];
-                    cast += 1;
-                    let ends = [(rp.object, rp.face), (ep.object, ep.face)];
-                    f64::from(u8::from(vis.visible(p.x, shape[j].0, ends)))
-                };
-                row[j].1 = v;
-                covered += carried[j];
-                seen += carried[j] * v;
-                tested += 1;
-            }
-            let rest = if covered > 0.0 { seen / covered } else { 1.0 };
-            for &j in order.iter().skip(tested) {
-                row[j].1 = rest;
-            }
-        }
-        out.push(row);
+            .collect()
     }
-    tr.rays
-        .fetch_add(cast, std::sync::atomic::Ordering::Relaxed);
-    out
+
+    /// The parts carrying the most by B_j·F_j get rays, at most [`RAY_MEMBERS`] of them and
+    /// until they carry nine tenths of the total.
+    fn rays(&self, row: &[(f64, f64)]) -> RayPlan {
+        let carried: Vec<f64> = row
+            .iter()
+            .zip(&self.bright)
+            .map(|((f, _), b)| f * b)
+            .collect();
+        let total: f64 = carried.iter().sum();
+        if total <= 0.0 {
+            return RayPlan {
+                carried,
+                tested: Vec::new(),
+                rest: Vec::new(),
+            };
+        }
+        let mut order: Vec<usize> = (0..self.parts.len())
+            .filter(|&j| carried[j] > 0.0)
+            .collect();
+        order.sort_by(|&a, &b| carried[b].total_cmp(&carried[a]).then(a.cmp(&b)));
+        let mut covered = 0.0;
+        let mut tested = 0usize;
+        for &j in &order {
+            if tested >= RAY_MEMBERS || covered >= 0.9 * total {
+                break;
+            }
+            covered += carried[j];
+            tested += 1;
+        }
+        let rest = order.split_off(tested);
+        RayPlan {
+            carried,
+            tested: order,
+            rest,
+        }
+    }
+
+    /// Casts the plan's rays from p against `vis`, sets the visible fractions in `row` (the
+    /// untested parts the carried-weighted fraction of the tested ones) and returns the number
+    /// of rays.
+    fn cast(
+        &self,
+        tr: &Transport,
+        h: &Hierarchy,
+        p: &ControlPoint,
+        row: &mut [(f64, f64)],
+        plan: &RayPlan,
+        vis: &dyn VisibilityAt,
+    ) -> u64 {
+        if plan.tested.is_empty() {
+            return 0;
+        }
+        let mut cast = 0u64;
+        let (mut covered, mut seen) = (0.0, 0.0);
+        let rp = &tr.patches[p.patch as usize];
+        for &j in &plan.tested {
+            let el = h.get(self.parts[j]);
+            let v = if self.parts.len() == 1 {
+                tr.visible_fraction(
+                    p.x,
+                    p.n,
+                    p.patch,
+                    &self.placed[j],
+                    &el.region,
+                    el.patch,
+                    &mut |a, b, ends| {
+                        cast += 1;
+                        vis.visible(a, b, ends)
+                    },
+                )
+            } else {
+                let ep = &tr.patches[el.patch as usize];
+                cast += 1;
+                let ends = [(rp.object, rp.face), (ep.object, ep.face)];
+                f64::from(u8::from(vis.visible(p.x, self.shape[j].0, ends)))
+            };
+            row[j].1 = v;
+            covered += plan.carried[j];
+            seen += plan.carried[j] * v;
+        }
+        let rest = if covered > 0.0 { seen / covered } else { 1.0 };
+        for &j in &plan.rest {
+            row[j].1 = rest;
+        }
+        cast
+    }
 }

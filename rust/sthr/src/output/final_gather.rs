@@ -184,7 +184,9 @@ fn gathered_on(
                 return [0.0; 3];
             }
             let members = &part.clusters.get(e).members;
-            let w = crate::cluster::control::member_weights(tr, h, members, x, n, patch, t, vis);
+            let w = crate::cluster::control::member_weights(tr, h, members, x, n, patch, t, &[vis])
+                .pop()
+                .unwrap_or_default();
             crate::cluster::control::members_send(tr, h, members, &w, t)
         }
         Source::Element(e) => {
@@ -213,6 +215,20 @@ fn gathered_on(
         }
     };
     let places: Vec<(glam::DVec3, glam::DVec3)> = times.iter().map(|&t| at(t)).collect();
+    // Whether the gathered point and every member of cluster e stay where they are.
+    let still = |e: u32| {
+        tr.patch_static(patch)
+            && part
+                .clusters
+                .get(e)
+                .members
+                .iter()
+                .all(|&m| tr.patch_static(h.get(m).patch))
+    };
+    // A cluster link of the leaf or its ancestors whose ends never move: its member weights at
+    // every time it is read, found at its first (`member_weights`), by link.
+    let mut still_weights: std::collections::HashMap<usize, (Vec<usize>, Vec<Vec<f64>>)> =
+        std::collections::HashMap::new();
     for (i, (&t, &(x, n))) in times.iter().zip(&places).enumerate() {
         let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
         let mut b = tr.eval(h, leaf, t);
@@ -221,9 +237,10 @@ fn gathered_on(
         loop {
             let s = tr.clock.s(h.get(id).interval, t);
             let lo = part.gather_links.partition_point(|g| g.receiver < id);
-            for g in part.gather_links[lo..]
+            for (k, g) in part.gather_links[lo..]
                 .iter()
                 .take_while(|g| g.receiver == id)
+                .enumerate()
             {
                 // What the link put in the leaf beyond its value pushed down: its time detail.
                 let detail = match g.source {
@@ -239,7 +256,35 @@ fn gathered_on(
                     ),
                     _ => [0.0; 3],
                 };
-                let point = point_of(g, x, n, t, vis);
+                let point = match g.source {
+                    Source::Element(e)
+                        if crate::cluster::is_cluster(e) && inside(g.interval, t) && still(e) =>
+                    {
+                        let (idx, ws) = still_weights.entry(lo + k).or_insert_with(|| {
+                            // The times from this one on at which the link is read: inside
+                            // its interval and its receiver's.
+                            let riv = h.get(id).interval;
+                            let idx: Vec<usize> = (i..times.len())
+                                .filter(|&j| inside(g.interval, times[j]) && inside(riv, times[j]))
+                                .collect();
+                            let snaps: Vec<&dyn crate::visibility::VisibilityAt> =
+                                idx.iter().map(|&j| vis_of(j)).collect();
+                            let members = &part.clusters.get(e).members;
+                            let ws = crate::cluster::control::member_weights(
+                                tr, h, members, x, n, patch, t, &snaps,
+                            );
+                            (idx, ws)
+                        });
+                        let members = &part.clusters.get(e).members;
+                        match idx.binary_search(&i) {
+                            Ok(at) => {
+                                crate::cluster::control::members_send(tr, h, members, &ws[at], t)
+                            }
+                            Err(_) => point_of(g, x, n, t, vis),
+                        }
+                    }
+                    _ => point_of(g, x, n, t, vis),
+                };
                 for ch in 0..3 {
                     let mean = crate::basis::eval(&g.value[ch], tr.order, s);
                     b[ch] += rho[ch] * (point[ch] - mean - detail[ch]);
@@ -293,8 +338,18 @@ fn gathered_on(
                     }
                 };
                 let (x, n) = at(tm);
-                let w =
-                    crate::cluster::control::member_weights(tr, h, members, x, n, patch, tm, vis);
+                let w = crate::cluster::control::member_weights(
+                    tr,
+                    h,
+                    members,
+                    x,
+                    n,
+                    patch,
+                    tm,
+                    &[vis],
+                )
+                .pop()
+                .unwrap_or_default();
                 weights.extend(
                     members
                         .iter()
@@ -302,6 +357,36 @@ fn gathered_on(
                         .filter(|(_, w)| *w > 0.0)
                         .map(|(&e, w)| (e, w)),
                 );
+            }
+            Source::Element(e) if crate::cluster::is_cluster(e) && still(e) => {
+                // A point and members that never move: the members' factors and which of them
+                // get rays are found once for every time (bit-identical to a call per time).
+                let members = &part.clusters.get(e).members;
+                let idx: Vec<usize> = (0..times.len())
+                    .filter(|&i| inside(g.interval, times[i]))
+                    .collect();
+                let Some(&first) = idx.first() else {
+                    continue;
+                };
+                let snaps: Vec<&dyn crate::visibility::VisibilityAt> =
+                    idx.iter().map(|&i| vis_of(i)).collect();
+                let (x, n) = places[first];
+                let ws = crate::cluster::control::member_weights(
+                    tr,
+                    h,
+                    members,
+                    x,
+                    n,
+                    patch,
+                    times[first],
+                    &snaps,
+                );
+                for (&i, w) in idx.iter().zip(&ws) {
+                    let v = crate::cluster::control::members_send(tr, h, members, w, times[i]);
+                    for ch in 0..3 {
+                        points[i][ch] += v[ch];
+                    }
+                }
             }
             _ => {
                 for (i, ((p, &t), &(x, n))) in points.iter_mut().zip(times).zip(&places).enumerate()

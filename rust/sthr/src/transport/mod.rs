@@ -290,6 +290,12 @@ impl Transport {
         whole_shape(&self.place(patch, t), p.n as usize)
     }
 
+    /// Whether `patch` never moves (its placement is the same at every time).
+    #[must_use]
+    pub fn patch_static(&self, patch: u32) -> bool {
+        matches!(self.placed_static.get(patch as usize), Some(Some(_)))
+    }
+
     /// The face of `patch` placed at time t.
     #[must_use]
     pub fn place(&self, patch: u32, t: f64) -> PlacedFace {
