@@ -227,6 +227,9 @@ CTRL_C_CHILD = textwrap.dedent(
     sys.path.insert(0, {here!r})
     import scenes, sthr
     scene = scenes.large_animated_scene()
+    # Ctrl-C as in a terminal, however the test run was started: a job started in the
+    # background by a non-interactive shell inherits SIGINT ignored, and Python keeps that.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     # For a failure report: how SIGINT reaches this process, and where it is 15 s on.
     blocked = sorted(int(x) for x in signal.pthread_sigmask(signal.SIG_BLOCK, []))
     print("SIGINT handler", signal.getsignal(signal.SIGINT), "blocked", blocked,
