@@ -227,7 +227,9 @@ fn gathered_on(
     };
     // A cluster link of the leaf or its ancestors whose ends never move: its member weights at
     // every time it is read, found at its first (`member_weights`), by link.
-    let mut still_weights: std::collections::HashMap<usize, (Vec<usize>, Vec<Vec<f64>>)> =
+    // (None: an end moves; found once per link, not at every time.)
+    type Still = Option<(Vec<usize>, Vec<Vec<f64>>)>;
+    let mut still_weights: std::collections::HashMap<usize, Still> =
         std::collections::HashMap::new();
     for (i, (&t, &(x, n))) in times.iter().zip(&places).enumerate() {
         let leaf = h.leaf_at(h.roots[patch as usize], uv, t, tr.clock.duration);
@@ -258,9 +260,12 @@ fn gathered_on(
                 };
                 let point = match g.source {
                     Source::Element(e)
-                        if crate::cluster::is_cluster(e) && inside(g.interval, t) && still(e) =>
+                        if crate::cluster::is_cluster(e) && inside(g.interval, t) =>
                     {
-                        let (idx, ws) = still_weights.entry(lo + k).or_insert_with(|| {
+                        let cached = still_weights.entry(lo + k).or_insert_with(|| {
+                            if !still(e) {
+                                return None;
+                            }
                             // The times from this one on at which the link is read: inside
                             // its interval and its receiver's.
                             let riv = h.get(id).interval;
@@ -273,14 +278,17 @@ fn gathered_on(
                             let ws = crate::cluster::control::member_weights(
                                 tr, h, members, x, n, patch, t, &snaps,
                             );
-                            (idx, ws)
+                            Some((idx, ws))
                         });
                         let members = &part.clusters.get(e).members;
-                        match idx.binary_search(&i) {
-                            Ok(at) => {
-                                crate::cluster::control::members_send(tr, h, members, &ws[at], t)
-                            }
-                            Err(_) => point_of(g, x, n, t, vis),
+                        match cached {
+                            Some((idx, ws)) => match idx.binary_search(&i) {
+                                Ok(at) => crate::cluster::control::members_send(
+                                    tr, h, members, &ws[at], t,
+                                ),
+                                Err(_) => point_of(g, x, n, t, vis),
+                            },
+                            None => point_of(g, x, n, t, vis),
                         }
                     }
                     _ => point_of(g, x, n, t, vis),
